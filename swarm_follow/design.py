@@ -102,10 +102,11 @@ class VelocityModel:
             raise ValueError(f"gain must be > 0, got {self.gain}")
 
 
-DEFAULT_MODEL_H = VelocityModel(tau_s=0.32, delay_s=0.30, gain=1.0)
+DEFAULT_MODEL_H = VelocityModel(tau_s=0.42, delay_s=0.27, gain=1.0)
 """Horizontal default: :func:`fit_velocity_response` on the embedded simulator's 1 m/s GUIDED velocity
-step (τ = 0.32 s, θ = 0.27 s: Copter's jerk-limited shaping looks like a delay; gain 0.998), plus 0.03 s
-for the age of the follower's own-state telemetry. Refit for ArduPilot SITL when it lands."""
+step (τ = 0.42 s, θ = 0.24 s, gain 1.00), plus 0.03 s for the age of the follower's own-state telemetry.
+ArduPilot SITL (V4.7.0-dev) measured on the same MAVLink footing (``swarm_follow.sitl.characterize``):
+τ 0.43 s, θ 0.24 s, K 0.98, and the simulator 0.43 s / 0.23 s / 1.01, so one model serves both backends."""
 
 DEFAULT_MODEL_V = VelocityModel(tau_s=0.33, delay_s=0.26, gain=1.0)
 """Vertical default: the same fit on a 1 m/s vertical step (τ = 0.33 s, θ = 0.23 s, gain 0.95) + 0.03 s."""
@@ -303,11 +304,11 @@ def design_default_gains(
 # Cached output of design_default_gains() (tests/test_design.py checks they agree), so importing the
 # controllers does not run a design.
 _DEFAULT_GAINS = FfpidGains(
-    ne=AxisGains(kp=0.9795699, ki=0.09232229, kd=0.2073645),
+    ne=AxisGains(kp=1.001493, ki=0.09438845, kd=0.2722008),
     d=AxisGains(kp=0.9845853, ki=0.09279498, kd=0.1778232),
-    accel_ff_h_s=0.32,
+    accel_ff_h_s=0.42,
     accel_ff_v_s=0.33,
-    lead_s=0.55,
+    lead_s=0.52,
 )
 
 

@@ -31,13 +31,26 @@ Two layers, as in ArduCopter:
 2. **The vehicle** follows the trajectory through Copter's position and velocity loops::
 
        v_cmd = v_traj + PSC_POSXY_P·(p_traj − p)                     (GUID_OPTIONS bit 4 drops this term)
-       a_cmd = a_traj + PSC_VELXY_P·(v_cmd − v) + PSC_VELXY_I·∫(v_cmd − v)
+       a_cmd = a_traj + PSC_VELXY_P·(v_cmd − v) + PSC_VELXY_I·∫(v_cmd − v)   (|∫| ≤ PSC_VELXY_IMAX)
        |a_cmd,horizontal| ≤ g·tan(ANGLE_MAX)
        a_thrust' = (a_cmd − a_thrust)/τ                               (first-order attitude/thrust lag)
-       a = a_thrust + drag,   drag = −(a_max / v_term²)·|v − w|·(v − w)    (air-relative, wind w)
+       a = a_thrust + drag,   drag = −(c_q·|v − w| + c_m)·(v − w)     (air-relative, wind w)
 
-   and the same along the vertical with PSC_POSZ_P / PSC_VELZ_P and a shorter thrust lag. Roll and pitch
-   in ATTITUDE are the tilts that produce the horizontal thrust acceleration.
+   and the same along the vertical with PSC_POSZ_P / PSC_VELZ_P, a shorter thrust lag and the quadratic
+   drag only. Roll and pitch in ATTITUDE are the tilts that produce the horizontal thrust acceleration.
+
+   **Drag** is SITL's default multicopter frame (``libraries/SITL/SIM_Frame``: 3 kg, drag equal to the
+   thrust at 45° tilt and 15.08 m/s, rotor momentum drag coefficient 0.2 on a 0.385 m² disc, 593 m AMSL),
+   reduced to per-unit-mass coefficients at hover: ``c_m`` = :data:`DRAG_MOMENTUM_PER_S` (0.241 1/s, the
+   rotors' momentum drag, linear in airspeed) and ``c_q`` = :data:`DRAG_QUADRATIC_PER_M` (0.0336 1/m, the
+   body's). That is 0.27 m/s² at 1 m/s, 1.5 m/s² at 4 m/s and 5.8 m/s² at 10 m/s: the velocity loop's
+   integrator carries it, which is what gives SITL its longer lag, its slow last few percent of a step and
+   its softer stop after GUID_TIMEOUT; and with ANGLE_MAX 30° the copter tops out at 9.9 m/s (SITL: 10.0 m/s
+   on a 12 m/s command). Measured on the same MAVLink client (``swarm_follow.sitl.characterize``, SITL
+   V4.7.0-dev at speedup 1, the simulator in virtual time): 1 m/s step τ/θ 0.43/0.23 s (SITL 0.43/0.24 s),
+   4 m/s 0.79/0.47 s (SITL 0.79/0.48 s), 8 m/s 1.53/0.65 s (SITL 1.48/0.72 s); stopped below 0.2 m/s
+   4.0/5.3 s after the last 1/4 m/s command (SITL 3.95/5.4 s). Per-axis body-frame drag (SITL squares each
+   body axis) is taken isotropic here.
 3. **Yaw**: the yaw target is slewed at ≤ ATC_SLEW_YAW, the vehicle follows it with the lag ATC_INPUT_TC.
 
 Parameters (ArduCopter names, defaults as in Copter 4.x; units as ArduPilot stores them)
@@ -58,6 +71,7 @@ PSC_JERK_XY          5 m/s³       horizontal jerk limit
 PSC_JERK_Z           5 m/s³       vertical jerk limit
 PSC_POSXY_P          1 1/s        horizontal position gain
 PSC_VELXY_P / _I     2 1/s, 1     horizontal velocity PI gains
+PSC_VELXY_IMAX       1000 cm/s²   horizontal velocity integrator limit
 PSC_POSZ_P           1 1/s        vertical position gain
 PSC_VELZ_P           5 1/s        vertical velocity gain
 ANGLE_MAX            3000 cdeg    tilt limit → horizontal acceleration limit g·tan(ANGLE_MAX)
@@ -103,7 +117,10 @@ import numpy as np
 from swarm_follow.geo import LocalFrame
 
 GRAVITY_M_S2 = 9.80665
-_DRAG_TERMINAL_SPEED_M_S = 20.0  # airspeed at which drag equals the tilt-limited thrust (SITL-like)
+DRAG_MOMENTUM_PER_S = 0.241
+"""Linear (rotor momentum) drag, m/s² per m/s of airspeed: SITL's default multicopter frame at hover."""
+DRAG_QUADRATIC_PER_M = 0.0336
+"""Quadratic (body) drag, m/s² per (m/s)²: SITL's default frame (see the module docstring, "Drag")."""
 _THRUST_LAG_Z_S = 0.05
 _LAND_DETECT_S = 1.0
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
@@ -194,6 +211,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "PSC_POSXY_P": (1, ParamType.REAL32),
     "PSC_POSZ_P": (1, ParamType.REAL32),
     "PSC_VELXY_I": (1, ParamType.REAL32),
+    "PSC_VELXY_IMAX": (1000, ParamType.REAL32),
     "PSC_VELXY_P": (2, ParamType.REAL32),
     "PSC_VELZ_P": (5, ParamType.REAL32),
     "RTL_ALT": (1500, ParamType.INT16),
@@ -436,6 +454,11 @@ class SimCopter:
         self._traj_vel = [0.0, 0.0, 0.0]
         self._traj_acc = [0.0, 0.0, 0.0]
         self._vel_i = [0.0, 0.0]
+        # AC_PosControl's horizontal "limit vector": the unbounded acceleration command while the tilt limit
+        # cut it (else zero), with the position and velocity errors of that tick (anti-windup, see _shape)
+        self._limit_h = (0.0, 0.0)
+        self._pos_err_h = (0.0, 0.0)
+        self._vel_err_h = (0.0, 0.0)
         self._yaw_cmd_rad = self.yaw_rad
         self._guided = _Guided()
         self._yaw = _Yaw(target_rad=self.yaw_rad)
@@ -1156,14 +1179,29 @@ class SimCopter:
         dn, de = _limit_2d(tn - a[0], te - a[1], jerk_h * dt_s)
         a[0] += dn
         a[1] += de
+        # while the vehicle is tilt-limited, the trajectory must not run away from it (AP_Math/control.cpp
+        # update_pos_vel_accel_xy): no position step that grows the position error along the limit, and no
+        # velocity step component that grows the velocity error along it
+        dp_n = v[0] * dt_s + 0.5 * a[0] * dt_s * dt_s
+        dp_e = v[1] * dt_s + 0.5 * a[1] * dt_s * dt_s
+        dv_n, dv_e = a[0] * dt_s, a[1] * dt_s
+        ln, le = self._limit_h
+        if ln or le:
+            if dp_n * ln + dp_e * le > 0.0 and self._pos_err_h[0] * ln + self._pos_err_h[1] * le > 0.0:
+                dp_n = dp_e = 0.0
+            norm = math.hypot(ln, le)
+            un, ue = ln / norm, le / norm
+            dot_delta = dv_n * un + dv_e * ue
+            if self._vel_err_h[0] * un + self._vel_err_h[1] * ue > 0.0 and dot_delta > 0.0:
+                dv_n, dv_e = dv_n - un * dot_delta, dv_e - ue * dot_delta
+        p[0] += dp_n
+        v[0] += dv_n
+        p[1] += dp_e
+        v[1] += dv_e
         # vertical: shape_vel_accel
         td = sqrt_controller(vd - v[2], jerk_z / accel_z, jerk_z, dt_s)
         td = max(-accel_z, min(accel_z, td)) + acc_in[2]
         a[2] += max(-jerk_z * dt_s, min(jerk_z * dt_s, td - a[2]))
-        p[0] += v[0] * dt_s + 0.5 * a[0] * dt_s * dt_s
-        v[0] += a[0] * dt_s
-        p[1] += v[1] * dt_s + 0.5 * a[1] * dt_s * dt_s
-        v[1] += a[1] * dt_s
         p[2] += v[2] * dt_s + 0.5 * a[2] * dt_s * dt_s
         v[2] += a[2] * dt_s
         if p[2] > 0.0 and (self.mode in (CopterMode.LAND, CopterMode.RTL, CopterMode.AUTO) or v[2] > 0):
@@ -1184,15 +1222,27 @@ class SimCopter:
             p_t[0], p_t[1] = pos[0], pos[1]
         kv = params["PSC_VELXY_P"]
         ki = params["PSC_VELXY_I"]
-        err_n = v_t[0] + kp_pos * (p_t[0] - pos[0]) - vel[0]
-        vel_i[0] = max(-3.0, min(3.0, vel_i[0] + ki * err_n * dt_s))
+        pos_err_n, pos_err_e = p_t[0] - pos[0], p_t[1] - pos[1]
+        err_n = v_t[0] + kp_pos * pos_err_n - vel[0]
+        err_e = v_t[1] + kp_pos * pos_err_e - vel[1]
+        # AC_PID_2D::update_i: the integrator may not grow along the last limit vector; |I| ≤ IMAX
+        i_len = math.hypot(vel_i[0], vel_i[1])
+        di_n, di_e = ki * err_n * dt_s, ki * err_e * dt_s
+        vel_i[0] += di_n
+        vel_i[1] += di_e
+        ln, le = self._limit_h
+        if di_n * ln + di_e * le > 0.0:
+            vel_i[0], vel_i[1] = _limit_2d(vel_i[0], vel_i[1], i_len)
+        vel_i[0], vel_i[1] = _limit_2d(vel_i[0], vel_i[1], params["PSC_VELXY_IMAX"] / 100.0)
         a_cmd_n = a_t[0] + kv * err_n + vel_i[0]
-        err_e = v_t[1] + kp_pos * (p_t[1] - pos[1]) - vel[1]
-        vel_i[1] = max(-3.0, min(3.0, vel_i[1] + ki * err_e * dt_s))
         a_cmd_e = a_t[1] + kv * err_e + vel_i[1]
         vz_cmd = v_t[2] + params["PSC_POSZ_P"] * (p_t[2] - pos[2])
         a_cmd_d = a_t[2] + params["PSC_VELZ_P"] * (vz_cmd - vel[2])
         a_max_h = GRAVITY_M_S2 * math.tan(math.radians(max(min(params["ANGLE_MAX"], 8000.0), 1000.0) / 100.0))
+        limited = a_cmd_n * a_cmd_n + a_cmd_e * a_cmd_e > a_max_h * a_max_h
+        self._limit_h = (a_cmd_n, a_cmd_e) if limited else (0.0, 0.0)
+        self._pos_err_h = (pos_err_n, pos_err_e)
+        self._vel_err_h = (err_n, err_e)
         a_cmd_n, a_cmd_e = _limit_2d(a_cmd_n, a_cmd_e, a_max_h)
         a_cmd_d = max(-GRAVITY_M_S2, min(GRAVITY_M_S2 * 0.8, a_cmd_d))
         tau_h = max(params["ATC_INPUT_TC"], 0.01)
@@ -1207,14 +1257,14 @@ class SimCopter:
         rel_e = vel[1] - (wind[1] + gust[1])
         rel_d = vel[2] - (wind[2] + gust[2])
         rel_speed = math.sqrt(rel_n**2 + rel_e**2 + rel_d**2)
-        k_drag = a_max_h / (_DRAG_TERMINAL_SPEED_M_S**2)
-        acc = acc_thrust[0] - k_drag * rel_speed * rel_n
+        k_quad, k_lin = DRAG_QUADRATIC_PER_M, DRAG_MOMENTUM_PER_S
+        acc = acc_thrust[0] - (k_quad * rel_speed + k_lin) * rel_n
         pos[0] += vel[0] * dt_s + 0.5 * acc * dt_s * dt_s
         vel[0] += acc * dt_s
-        acc = acc_thrust[1] - k_drag * rel_speed * rel_e
+        acc = acc_thrust[1] - (k_quad * rel_speed + k_lin) * rel_e
         pos[1] += vel[1] * dt_s + 0.5 * acc * dt_s * dt_s
         vel[1] += acc * dt_s
-        acc = acc_thrust[2] - k_drag * rel_speed * rel_d
+        acc = acc_thrust[2] - k_quad * rel_speed * rel_d
         pos[2] += vel[2] * dt_s + 0.5 * acc * dt_s * dt_s
         vel[2] += acc * dt_s
         # attitude that produces the horizontal thrust acceleration
@@ -1272,6 +1322,7 @@ class SimCopter:
             self.pos[2] = 0.0
             self._reset_trajectory()
             self._vel_i = [0.0, 0.0]
+            self._limit_h = (0.0, 0.0)
             delay = self._p("DISARM_DELAY")
             if (
                 self._landed_since_s is not None

@@ -57,20 +57,25 @@ def test_step_response_respects_accel_and_jerk_limits() -> None:
     c = flying()
     accel = c.params["WPNAV_ACCEL"] / 100.0
     jerk = c.params["PSC_JERK_XY"]
-    prev_a = 0.0
-    max_a = max_j = 0.0
+    prev_a = prev_v = 0.0
+    max_a = max_j = max_vehicle_a = 0.0
     for _ in range(300):
         vel(c, 8.0, 0.0)
         c.step(DT)
         a = c._traj_acc[0]
         max_a = max(max_a, abs(a))
         max_j = max(max_j, abs(a - prev_a) / DT)
-        prev_a = a
+        max_vehicle_a = max(max_vehicle_a, abs(c.vel[0] - prev_v) / DT)
+        prev_a, prev_v = a, c.vel[0]
     assert max_a == pytest.approx(accel, rel=0.02)  # reaches but never exceeds WPNAV_ACCEL
     assert max_j <= jerk * 1.001
-    assert c.vel[0] == pytest.approx(8.0, abs=0.1)  # no WPNAV_SPEED cap in velocity control
-    # the vehicle's own acceleration stays near the shaped one (attitude lag, tilt limit)
-    assert max(abs(x) for x in c.acc_thrust[:2]) < accel * 1.5
+    # no WPNAV_SPEED cap in velocity control; the integrator that carries the drag overshoots a little,
+    # as on SITL (peak 8.17 m/s on an 8 m/s command)
+    assert c.vel[0] == pytest.approx(8.0, abs=0.3)
+    # the vehicle's own acceleration (thrust minus drag) stays near the shaped one (attitude lag, tilt limit)
+    assert max_vehicle_a < accel * 1.5
+    # while the thrust carries the drag at 8 m/s: 0.241·8 + 0.0336·8² ≈ 4.1 m/s² (SITL's default frame)
+    assert c.acc_thrust[0] == pytest.approx(4.08, abs=0.3)
 
 
 def test_guid_timeout_parameter_controls_when_braking_starts() -> None:
@@ -126,8 +131,10 @@ def test_non_finite_target_stops_and_outside_guided_is_ignored() -> None:
         vel(c, 4.0, 0.0)
         run(c, 0.2)
     assert vel(c, math.nan, 0.0)
-    run(c, 4.0)
+    stop_n_m = c._stopping_point()[0]
+    run(c, 6.0)  # the integrator that carried the drag unwinds: a 0.4 m overshoot, crept back
     assert math.hypot(c.vel[0], c.vel[1]) < 0.1
+    assert c.pos[0] == pytest.approx(stop_n_m, abs=0.5)
     assert c.set_mode(CopterMode.LOITER)
     assert not vel(c, 4.0, 0.0)
     run(c, 2.0)
