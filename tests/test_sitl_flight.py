@@ -86,9 +86,10 @@ needs_sitl_command = pytest.mark.skipif(
 async def test_velocity_step_response(backend: str, swarm_backend: Callable[..., object]) -> None:
     """1 m/s and 4 m/s GUIDED steps: the fitted lag/delay and the GUID_TIMEOUT stop, on each backend.
 
-    Measured (speedup 5–10): embedded 1 m/s τ 0.33 s θ 0.23 s, 4 m/s τ 0.62 s θ 0.46–0.57 s, brakes 3.3–3.6 s
-    after the last command, stopped after 3.9 / 4.9 s; SITL 1 m/s τ 0.41 s θ 0.32 s K 0.98, 4 m/s τ 0.78–0.81 s
-    θ 0.51–0.53 s, brakes after 3.35–3.55 s, stopped after 4.0 / 5.35 s.
+    Measured with ``python -m swarm_follow.sitl.characterize`` (SITL at speedup 1, the simulator in virtual
+    time; see sitl/README.md): embedded 1 m/s τ 0.43 s θ 0.23 s, 4 m/s τ 0.79 s θ 0.47 s, stopped 4.0 / 5.3 s
+    after the last command; SITL 1 m/s τ 0.43 s θ 0.24 s K 0.98, 4 m/s τ 0.79 s θ 0.48 s, stopped 3.95 / 5.4 s.
+    Earlier SITL runs at speedup 5–10 gave 1 m/s τ 0.41 s θ 0.32 s: θ moves with the link's timing.
     """
     from swarm_follow.mavlink.vehicle import Vehicle
     from swarm_follow.nodes.common import request_telemetry

@@ -10,13 +10,20 @@ autopilot's shaping and the telemetry age, as :mod:`swarm_follow.design` defines
 :func:`analyse_step` fits :func:`swarm_follow.design.fit_velocity_response` (τ, θ, K) to the commanded part
 and reports the distance flown while commanded, when the copter starts braking after the last command and
 when it has stopped (speed below ``stop_speed_m_s``).
+
+``python -m swarm_follow.sitl.characterize`` prints a line per step (τ, θ, K, distance, braking and
+stopping times, peak speed): on the embedded simulator in virtual time by default, or on any vehicle with
+``--connect tcp:127.0.0.1:5760 --speedup K`` (e.g. an instance of ``swarm-follow sitl``). It is the
+command behind the SITL-against-simulator table in ``sitl/README.md``.
 """
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import contextlib
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -143,4 +150,81 @@ def analyse_step(record: StepRecord, speed_m_s: float = 4.0, stop_speed_m_s: flo
     )
 
 
-__all__ = ["StepAnalysis", "StepRecord", "analyse_step", "take_off", "velocity_step"]
+async def characterize(
+    connection: Any, speeds_m_s: list[float], *, speedup: float = 1.0, hold_s: float = 6.0
+) -> list[StepAnalysis]:
+    """Connect, take off to 10 m in GUIDED and fly one :func:`velocity_step` per speed; analyse each."""
+    from swarm_follow.mavlink.vehicle import Vehicle
+    from swarm_follow.nodes.common import request_telemetry
+
+    out = []
+    async with Vehicle.connect(connection, connect_timeout_s=10.0) as vehicle:
+        await request_telemetry(vehicle)
+        await vehicle.wait_ready(timeout_s=120.0 / speedup + 10.0)
+        await take_off(vehicle, 10.0, speedup)
+        for speed_m_s in speeds_m_s:
+            record = await velocity_step(vehicle, speed_m_s=speed_m_s, hold_s=hold_s, speedup=speedup)
+            out.append(analyse_step(record, speed_m_s=speed_m_s))
+    return out
+
+
+async def _characterize_embedded(speeds_m_s: list[float], hold_s: float) -> list[StepAnalysis]:
+    from swarm_follow.sim.world import SimConfig, SimWorld
+
+    world = SimWorld(SimConfig(n_vehicles=1, ready_delay_s=2.0))
+    task = asyncio.create_task(world.run())
+    try:
+        return await characterize(world.connect(0), speeds_m_s, hold_s=hold_s)
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m swarm_follow.sitl.characterize",
+        description="GUIDED velocity steps: fitted lag/delay/gain, GUID_TIMEOUT braking and stop times",
+    )
+    parser.add_argument("--connect", default="", help="vehicle connection string (default: the embedded sim)")
+    parser.add_argument("--speedup", type=float, default=1.0, help="the vehicle's simulation speed-up")
+    parser.add_argument("--speeds", default="1,4", help="step sizes, m/s, comma-separated")
+    parser.add_argument("--hold", type=float, default=6.0, help="seconds each step is commanded")
+    args = parser.parse_args(argv)
+    try:
+        speeds_m_s = [float(x) for x in args.speeds.split(",")]
+        if not all(math.isfinite(v) and v > 0 for v in speeds_m_s) or not (
+            args.hold > 0 and args.speedup > 0
+        ):
+            raise ValueError("speeds, --hold and --speedup must be positive numbers")
+        if args.connect:
+            from swarm_follow.mavlink.connstr import parse_connection
+
+            parse_connection(args.connect)
+            results = asyncio.run(
+                characterize(args.connect, speeds_m_s, speedup=args.speedup, hold_s=args.hold)
+            )
+        else:
+            from swarm_follow.vtime import run_virtual
+
+            results = run_virtual(_characterize_embedded(speeds_m_s, args.hold))
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # one line, no traceback: a CLI
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    backend = args.connect or "embedded simulator (virtual time)"
+    for speed_m_s, a in zip(speeds_m_s, results, strict=True):
+        m = a.model
+        print(
+            f"{backend}: {speed_m_s:g} m/s step: tau {m.tau_s:.2f} s, theta {m.delay_s:.2f} s, K {m.gain:.2f}; "
+            f"{a.distance_commanded_m:.1f} m while commanded; below 90 % {a.brake_after_last_command_s:.2f} s "
+            f"and stopped {a.stop_after_last_command_s:.2f} s after the last command; peak {a.peak_speed_m_s:.2f} m/s"
+        )
+    return 0
+
+
+__all__ = ["StepAnalysis", "StepRecord", "analyse_step", "characterize", "main", "take_off", "velocity_step"]
+
+if __name__ == "__main__":
+    sys.exit(main())

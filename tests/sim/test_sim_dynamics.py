@@ -40,7 +40,7 @@ def test_sitl_reference_figures_velocity_run_and_stop() -> None:
     for _ in range(30):  # 4 m/s north re-sent at 5 Hz for 6 s
         vel(c, 4.0, 0.0)
         run(c, 0.2)
-    assert c.pos[0] - n0 == pytest.approx(20.0, abs=1.0)  # SITL: 20.0 m
+    assert c.pos[0] - n0 == pytest.approx(20.0, abs=1.0)  # SITL: 20.0 m (here 19.5 m)
     t_last = c.time_s - 0.2
     speeds = []
     while c.time_s < t_last + 10.0:
@@ -49,7 +49,7 @@ def test_sitl_reference_figures_velocity_run_and_stop() -> None:
     # keeps flying for GUID_TIMEOUT, then brakes: below 0.5 m/s 4.8 s after the last command (SITL)
     assert all(s > 3.9 for t, s in speeds if t < 3.0)
     t_stop = next(t for t, s in speeds if t > 3.0 and s < 0.5)
-    assert t_stop == pytest.approx(4.8, abs=0.5)
+    assert t_stop == pytest.approx(4.8, abs=0.2)  # 4.82 s with SITL's frame drag (4.62 s before it)
     assert speeds[-1][1] < 0.05  # then hovers
 
 

@@ -1,0 +1,38 @@
+"""``python -m swarm_follow.sitl.characterize``: the step-response numbers behind sitl/README.md's table."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from swarm_follow.sitl.characterize import main
+
+
+def test_characterize_embedded_prints_the_sitl_like_step(capsys: pytest.CaptureFixture[str]) -> None:
+    """On the embedded simulator a 1 m/s step fits SITL's measured τ 0.43 s / θ 0.24 s / K 0.98 (speedup 1)."""
+    assert main(["--speeds", "1"]) == 0
+    line = capsys.readouterr().out.strip()
+    m = re.search(r"tau ([\d.]+) s, theta ([\d.]+) s, K ([\d.]+);.*stopped ([\d.]+) s", line)
+    assert m is not None, line
+    tau_s, theta_s, gain, stop_s = (float(x) for x in m.groups())
+    assert tau_s == pytest.approx(0.43, abs=0.05)
+    assert theta_s == pytest.approx(0.24, abs=0.05)
+    assert gain == pytest.approx(1.0, abs=0.05)
+    assert stop_s == pytest.approx(3.95, abs=0.3)  # GUID_TIMEOUT 3 s, then braking (SITL 3.95 s)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--speeds", "1,x"], "could not convert"),
+        (["--speeds", "-1"], "must be positive"),
+        (["--connect", "tcp:nope"], "bad connection string"),
+    ],
+)
+def test_characterize_bad_input_is_one_line(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and message in err
