@@ -22,6 +22,20 @@ def test_characterize_embedded_prints_the_sitl_like_step(capsys: pytest.CaptureF
     assert stop_s == pytest.approx(3.95, abs=0.3)  # GUID_TIMEOUT 3 s, then braking (SITL 3.95 s)
 
 
+def test_characterize_modes_land_like_sitl(capsys: pytest.CaptureFixture[str]) -> None:
+    """LAND from 20 m as SITL V4.7.0-dev measured it: below 10 m after 8.4–8.5 s (the descent slows into
+    LAND_ALT_LOW), touchdown 28.0 s, disarmed 30.6–31.3 s; RTL disarms (its return is quicker than SITL's)."""
+    assert main(["--speeds", "1", "--modes"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    m = re.search(r"below 10 m after ([\d.]+) s, touchdown ([\d.]+) s, disarmed ([\d.]+) s; RTL", line)
+    assert m is not None, line
+    below_10_m_s, touchdown_s, disarmed_s = (float(x) for x in m.groups())
+    assert below_10_m_s == pytest.approx(8.45, abs=0.5)
+    assert touchdown_s == pytest.approx(28.0, abs=1.0)
+    assert disarmed_s == pytest.approx(31.0, abs=1.2)
+    assert re.search(r"RTL from [\d.]+ m: home [\d.]+ s, disarmed [\d.]+ s", line), line
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

@@ -122,7 +122,11 @@ DRAG_MOMENTUM_PER_S = 0.241
 DRAG_QUADRATIC_PER_M = 0.0336
 """Quadratic (body) drag, m/s² per (m/s)²: SITL's default frame (see the module docstring, "Drag")."""
 _THRUST_LAG_Z_S = 0.05
-_LAND_DETECT_S = 1.0
+_LAND_DETECT_S = 2.4
+"""Touchdown → landed (LAND disarms then): ArduCopter's land detector needs 1 s (LAND_DETECTOR_TRIGGER_SEC)
+of throttle at its lower limit, which it reaches only after the vertical controller has wound down on the
+ground. Fitted: in LAND from 20 m, SITL V4.7.0-dev's HEARTBEAT showed it disarmed 3.3 s after its altitude
+read < 0.2 m, the simulator 2.9–3.9 s with this value (heartbeats come at 1 Hz; 1.0 s gave 2.0 s)."""
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
 
 
@@ -950,11 +954,20 @@ class SimCopter:
         return None, (self.vel[0], self.vel[1], 3.0), zero, math.inf, speed_up, 3.0
 
     def _land_descent_rate_m_s(self) -> float:
-        low_m = self._p("LAND_ALT_LOW") / 100.0
-        if self.altitude_rel_m > low_m:
-            high = self._p("LAND_SPEED_HIGH")
-            return (high if high > 0 else self._p("WPNAV_SPEED_DN")) / 100.0
-        return self._p("LAND_SPEED") / 100.0
+        """``Mode::land_run_vertical_control``: a sqrt_controller towards LAND_ALT_LOW (gain PSC_POSZ_P,
+        WPNAV_ACCEL_Z), between LAND_SPEED and LAND_SPEED_HIGH (0: WPNAV_SPEED_DN), so the descent slows
+        smoothly into the last LAND_ALT_LOW instead of stepping down there."""
+        low_m = max(self._p("LAND_ALT_LOW"), 100.0) / 100.0
+        high = self._p("LAND_SPEED_HIGH")
+        fast_m_s = (high if high > 0 else self._p("WPNAV_SPEED_DN")) / 100.0
+        slow_m_s = abs(self._p("LAND_SPEED")) / 100.0
+        rate = sqrt_controller(
+            self.altitude_rel_m - low_m,
+            self._p("PSC_POSZ_P"),
+            max(self._p("WPNAV_ACCEL_Z") / 100.0, 0.1),
+            0.0,
+        )
+        return max(slow_m_s, min(max(fast_m_s, slow_m_s), rate))
 
     def _land_targets(
         self, speed_h: float, north_east: tuple[float, float] | None = None

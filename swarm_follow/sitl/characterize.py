@@ -150,31 +150,118 @@ def analyse_step(record: StepRecord, speed_m_s: float = 4.0, stop_speed_m_s: flo
     )
 
 
+@dataclass(frozen=True)
+class ModeTimes:
+    """LAND from ``alt_m`` and RTL from ``rtl_distance_m`` north (vehicle time, s, from the mode change)."""
+
+    land_below_10_m_s: float
+    """LAND: until the altitude reads below 10 m (LAND_ALT_LOW: the descent slows from WPNAV_SPEED_DN)."""
+    land_touchdown_s: float
+    """LAND: until the altitude reads below 0.2 m."""
+    land_disarmed_s: float
+    """LAND: until the HEARTBEAT says disarmed (1 Hz, so ±1 s)."""
+    rtl_distance_m: float
+    rtl_home_s: float
+    """RTL: until within 1 m of home, horizontally."""
+    rtl_disarmed_s: float
+
+
+async def _wait_disarmed(
+    vehicle: Any, t0_s: float, timeout_s: float, speedup: float
+) -> list[tuple[float, ...]]:
+    """Sample (t since t0, north m, altitude m) every 0.1 s of simulated time until disarmed."""
+    first = vehicle.position
+    lat0_rad = math.radians(vehicle.home.lat_deg) if vehicle.home is not None else math.radians(first.lat_deg)
+    rows: list[tuple[float, ...]] = []
+    while vehicle.armed:
+        pos = vehicle.position
+        t_s = pos.time_boot_ms / 1000.0 - t0_s
+        rows.append((t_s, (math.radians(pos.lat_deg) - lat0_rad) * EARTH_RADIUS_M, pos.alt_rel_m))
+        if t_s > timeout_s:
+            raise TimeoutError(f"still armed {timeout_s:.0f} s after the mode change")
+        await asyncio.sleep(0.1 / speedup)
+    pos = vehicle.position
+    rows.append((pos.time_boot_ms / 1000.0 - t0_s, math.nan, math.nan))
+    return rows
+
+
+def _boot_s(vehicle: Any) -> float:
+    """The vehicle's clock (s since boot) from its latest position."""
+    if vehicle.position is None:
+        raise ValueError("no position from the vehicle")
+    return float(vehicle.position.time_boot_ms) / 1000.0
+
+
+def _first(rows: list[tuple[float, ...]], condition: Any) -> float:
+    return next((r[0] for r in rows if condition(r)), math.nan)
+
+
+async def mode_times(vehicle: Any, *, alt_m: float = 20.0, speedup: float = 1.0) -> ModeTimes:
+    """Take off to ``alt_m`` and LAND; take off again, fly 4 m/s north for 10 s, hover 4 s, RTL."""
+    await take_off(vehicle, alt_m, speedup)
+    await asyncio.sleep(2.0 / speedup)
+    t0_s = _boot_s(vehicle)
+    await vehicle.land()
+    land = await _wait_disarmed(vehicle, t0_s, 120.0, speedup)
+    await asyncio.sleep(3.0 / speedup)
+    await take_off(vehicle, alt_m, speedup)
+    for _ in range(100):  # bounded: 10 s of 4 m/s north at 10 Hz
+        vehicle.send_velocity_ned(4.0, 0.0, 0.0, 0.0)
+        await asyncio.sleep(0.1 / speedup)
+    vehicle.hold()
+    await asyncio.sleep(4.0 / speedup)
+    t0_s = _boot_s(vehicle)
+    await vehicle.rtl()
+    rtl = await _wait_disarmed(vehicle, t0_s, 200.0, speedup)
+    return ModeTimes(
+        land_below_10_m_s=_first(land, lambda r: r[2] < 10.0),
+        land_touchdown_s=_first(land, lambda r: r[2] < 0.2),
+        land_disarmed_s=land[-1][0],
+        rtl_distance_m=rtl[0][1],
+        rtl_home_s=_first(rtl, lambda r: abs(r[1]) < 1.0),
+        rtl_disarmed_s=rtl[-1][0],
+    )
+
+
 async def characterize(
-    connection: Any, speeds_m_s: list[float], *, speedup: float = 1.0, hold_s: float = 6.0
-) -> list[StepAnalysis]:
-    """Connect, take off to 10 m in GUIDED and fly one :func:`velocity_step` per speed; analyse each."""
+    connection: Any,
+    speeds_m_s: list[float],
+    *,
+    speedup: float = 1.0,
+    hold_s: float = 6.0,
+    modes: bool = False,
+) -> tuple[list[StepAnalysis], ModeTimes | None]:
+    """Connect, take off to 10 m in GUIDED and fly one :func:`velocity_step` per speed; analyse each. With
+    ``modes``, land and then measure :func:`mode_times` too."""
     from swarm_follow.mavlink.vehicle import Vehicle
     from swarm_follow.nodes.common import request_telemetry
 
-    out = []
+    steps = []
+    times = None
     async with Vehicle.connect(connection, connect_timeout_s=10.0) as vehicle:
         await request_telemetry(vehicle)
         await vehicle.wait_ready(timeout_s=120.0 / speedup + 10.0)
         await take_off(vehicle, 10.0, speedup)
         for speed_m_s in speeds_m_s:
             record = await velocity_step(vehicle, speed_m_s=speed_m_s, hold_s=hold_s, speedup=speedup)
-            out.append(analyse_step(record, speed_m_s=speed_m_s))
-    return out
+            steps.append(analyse_step(record, speed_m_s=speed_m_s))
+        if modes:
+            await vehicle.land()
+            await _wait_disarmed(vehicle, _boot_s(vehicle), 120.0, speedup)
+            await asyncio.sleep(3.0 / speedup)
+            times = await mode_times(vehicle, speedup=speedup)
+    return steps, times
 
 
-async def _characterize_embedded(speeds_m_s: list[float], hold_s: float) -> list[StepAnalysis]:
+async def _characterize_embedded(
+    speeds_m_s: list[float], hold_s: float, modes: bool
+) -> tuple[list[StepAnalysis], ModeTimes | None]:
     from swarm_follow.sim.world import SimConfig, SimWorld
 
     world = SimWorld(SimConfig(n_vehicles=1, ready_delay_s=2.0))
     task = asyncio.create_task(world.run())
     try:
-        return await characterize(world.connect(0), speeds_m_s, hold_s=hold_s)
+        return await characterize(world.connect(0), speeds_m_s, hold_s=hold_s, modes=modes)
     finally:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
@@ -190,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speedup", type=float, default=1.0, help="the vehicle's simulation speed-up")
     parser.add_argument("--speeds", default="1,4", help="step sizes, m/s, comma-separated")
     parser.add_argument("--hold", type=float, default=6.0, help="seconds each step is commanded")
+    parser.add_argument("--modes", action="store_true", help="then time LAND from 20 m and RTL from ~37 m")
     args = parser.parse_args(argv)
     try:
         speeds_m_s = [float(x) for x in args.speeds.split(",")]
@@ -201,30 +289,48 @@ def main(argv: list[str] | None = None) -> int:
             from swarm_follow.mavlink.connstr import parse_connection
 
             parse_connection(args.connect)
-            results = asyncio.run(
-                characterize(args.connect, speeds_m_s, speedup=args.speedup, hold_s=args.hold)
+            steps, times = asyncio.run(
+                characterize(
+                    args.connect, speeds_m_s, speedup=args.speedup, hold_s=args.hold, modes=args.modes
+                )
             )
         else:
             from swarm_follow.vtime import run_virtual
 
-            results = run_virtual(_characterize_embedded(speeds_m_s, args.hold))
+            steps, times = run_virtual(_characterize_embedded(speeds_m_s, args.hold, args.modes))
     except KeyboardInterrupt:
         return 130
     except Exception as exc:  # one line, no traceback: a CLI
         print(f"error: {exc}", file=sys.stderr)
         return 2
     backend = args.connect or "embedded simulator (virtual time)"
-    for speed_m_s, a in zip(speeds_m_s, results, strict=True):
+    for speed_m_s, a in zip(speeds_m_s, steps, strict=True):
         m = a.model
         print(
             f"{backend}: {speed_m_s:g} m/s step: tau {m.tau_s:.2f} s, theta {m.delay_s:.2f} s, K {m.gain:.2f}; "
             f"{a.distance_commanded_m:.1f} m while commanded; below 90 % {a.brake_after_last_command_s:.2f} s "
             f"and stopped {a.stop_after_last_command_s:.2f} s after the last command; peak {a.peak_speed_m_s:.2f} m/s"
         )
+    if times is not None:
+        print(
+            f"{backend}: LAND from 20 m: below 10 m after {times.land_below_10_m_s:.1f} s, touchdown "
+            f"{times.land_touchdown_s:.1f} s, disarmed {times.land_disarmed_s:.1f} s; RTL from "
+            f"{times.rtl_distance_m:.1f} m: home {times.rtl_home_s:.1f} s, disarmed {times.rtl_disarmed_s:.1f} s"
+        )
     return 0
 
 
-__all__ = ["StepAnalysis", "StepRecord", "analyse_step", "characterize", "main", "take_off", "velocity_step"]
+__all__ = [
+    "ModeTimes",
+    "StepAnalysis",
+    "StepRecord",
+    "analyse_step",
+    "characterize",
+    "main",
+    "mode_times",
+    "take_off",
+    "velocity_step",
+]
 
 if __name__ == "__main__":
     sys.exit(main())
