@@ -286,6 +286,33 @@ def follower_config(settings: RunSettings, plan: SwarmPlan, index: int) -> Follo
     )
 
 
+def make_node(
+    settings: RunSettings, plan: SwarmPlan, mission: PilotTrack | WaypointMission, io: Any, index: int
+) -> Any:
+    """The node of vehicle ``index`` of a run flown in this process (0: the master, else a follower) on
+    ``io`` (a :class:`swarm_follow.nodes.common.NodeIO`); shared by virtual-time and in-process flights."""
+    from swarm_follow.nodes.follower import FollowerNode
+    from swarm_follow.nodes.master import MasterNode
+
+    if index == 0:
+        return MasterNode(io, master_config(settings, mission))
+    return FollowerNode(io, follower_config(settings, plan, index))
+
+
+def memory_logs_frames(
+    logs: dict[str, Any], *, summarise: bool = True
+) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[str, dict[str, Any]]]:
+    """In-memory node logs (``"master"`` and each follower's sysid → ``MemoryLog``) as frames, with the run
+    summary (empty when ``summarise`` is False or the logs cannot be summarised)."""
+    master_df = pd.DataFrame(logs["master"].rows)
+    follower_dfs = {name: pd.DataFrame(log.rows) for name, log in logs.items() if name != "master"}
+    summary: dict[str, dict[str, Any]] = {}
+    if summarise:
+        with contextlib.suppress(runlog.RunLogError, KeyError):
+            summary = summarize(runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs))
+    return master_df, follower_dfs, summary
+
+
 # ------------------------------------------------------------------------------------------ virtual time
 @dataclass
 class VirtualResult:
@@ -318,8 +345,6 @@ async def fly_virtual_async(
     from swarm_follow.clock import Clock
     from swarm_follow.mavlink.vehicle import Vehicle
     from swarm_follow.nodes.common import MemoryLog, NodeIO
-    from swarm_follow.nodes.follower import FollowerNode
-    from swarm_follow.nodes.master import MasterNode
     from swarm_follow.sim.world import SimConfig, SimWorld
 
     wall_start_s = time.perf_counter()
@@ -362,12 +387,7 @@ async def fly_virtual_async(
                 log=logs[name] if keep_logs else None,
                 key=settings.key,
             )
-            node: MasterNode | FollowerNode
-            if index == 0:
-                node = MasterNode(io, master_config(settings, mission))
-            else:
-                node = FollowerNode(io, follower_config(settings, plan, index))
-            nodes[name] = node
+            node = nodes[name] = make_node(settings, plan, mission, io, index)
             codes[name] = await node.run()
 
     for k in range(settings.followers):
@@ -387,13 +407,7 @@ async def fly_virtual_async(
             sim_task.cancel()
             if side is not None:
                 side.cancel()
-    master_df = pd.DataFrame(logs["master"].rows)
-    follower_dfs = {name: pd.DataFrame(log.rows) for name, log in logs.items() if name != "master"}
-    run = runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs)
-    summary: dict[str, dict[str, Any]] = {}
-    if keep_logs:
-        with contextlib.suppress(runlog.RunLogError):
-            summary = summarize(run)
+    master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs)
     stats = {name: node.stats for name, node in nodes.items() if name != "master"}
     return VirtualResult(
         master=master_df,

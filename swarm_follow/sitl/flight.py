@@ -16,13 +16,12 @@ import asyncio
 import contextlib
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from swarm_follow import missions, runlog, transport
-from swarm_follow.runner import RunSettings, follower_config, master_config, plan_swarm, summarize
+from swarm_follow import missions, transport
+from swarm_follow.runner import RunSettings, make_node, memory_logs_frames, plan_swarm
 
 
 @dataclass
@@ -46,8 +45,6 @@ async def fly_swarm(
     from swarm_follow.clock import Clock
     from swarm_follow.mavlink.vehicle import Vehicle
     from swarm_follow.nodes.common import MemoryLog, NodeIO
-    from swarm_follow.nodes.follower import FollowerNode
-    from swarm_follow.nodes.master import MasterNode
 
     plan = plan_swarm(settings)
     if len(connections) != plan.n_uavs:
@@ -75,12 +72,7 @@ async def fly_swarm(
                     log=logs[name],
                     key=settings.key,
                 )
-                node: MasterNode | FollowerNode
-                if index == 0:
-                    node = MasterNode(io, master_config(settings, mission))
-                else:
-                    node = FollowerNode(io, follower_config(settings, plan, index))
-                nodes[name] = node
+                node = nodes[name] = make_node(settings, plan, mission, io, index)
                 codes[name] = await node.run()  # ardupilot-follow: FollowerNode hands over to FOLLOW mode
         finally:
             publisher.close()
@@ -100,12 +92,7 @@ async def fly_swarm(
             task.cancel()
         with contextlib.suppress(Exception):
             await asyncio.gather(*tasks, return_exceptions=True)
-    master_df = pd.DataFrame(logs["master"].rows)
-    follower_dfs = {name: pd.DataFrame(log.rows) for name, log in logs.items() if name != "master"}
-    try:
-        summary = summarize(runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs))
-    except (runlog.RunLogError, KeyError):
-        summary = {}
+    master_df, follower_dfs, summary = memory_logs_frames(logs)
     return FlightResult(
         master=master_df,
         followers=follower_dfs,
