@@ -66,6 +66,7 @@ WPNAV_ACCEL          250 cm/s²    horizontal acceleration limit of the shaper (
 WPNAV_SPEED_UP       250 cm/s     climb rate for position targets, take-off, RTL climb
 WPNAV_SPEED_DN       150 cm/s     descent rate for position targets, LAND above LAND_ALT_LOW
 WPNAV_ACCEL_Z        100 cm/s²    vertical acceleration limit of the shaper
+WPNAV_JERK           1 m/s³       jerk of RTL's return leg (AC_WPNav's S-curve, :mod:`swarm_follow.sim.scurve`)
 WPNAV_RADIUS         200 cm       waypoint acceptance radius in AUTO
 PSC_JERK_XY          5 m/s³       horizontal jerk limit
 PSC_JERK_Z           5 m/s³       vertical jerk limit
@@ -115,6 +116,7 @@ from typing import Any
 import numpy as np
 
 from swarm_follow.geo import LocalFrame
+from swarm_follow.sim.scurve import StraightSCurve
 
 GRAVITY_M_S2 = 9.80665
 DRAG_MOMENTUM_PER_S = 0.241
@@ -224,6 +226,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "SIM_SPEEDUP": (1, ParamType.REAL32),
     "WPNAV_ACCEL": (250, ParamType.REAL32),
     "WPNAV_ACCEL_Z": (100, ParamType.REAL32),
+    "WPNAV_JERK": (1, ParamType.REAL32),
     "WPNAV_RADIUS": (200, ParamType.REAL32),
     "WPNAV_SPEED": (1000, ParamType.REAL32),
     "WPNAV_SPEED_DN": (150, ParamType.REAL32),
@@ -470,6 +473,7 @@ class SimCopter:
         self._touchdown_since_s: float | None = None
         self._rtl_stage = ""
         self._rtl_stage_time_s = 0.0
+        self._rtl_leg: tuple[tuple[float, float], float, StraightSCurve] | None = None
         self._rtl_entry_down = 0.0
         self._hold_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._auto_target: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -615,6 +619,7 @@ class SimCopter:
         elif m == CopterMode.RTL:
             self._rtl_stage = "climb"
             self._rtl_stage_time_s = self.time_s
+            self._rtl_leg = None
             self._rtl_entry_down = self.pos[2]
         elif m == CopterMode.AUTO:
             self._auto_done = False
@@ -1006,19 +1011,43 @@ class SimCopter:
                 self._reset_trajectory()
             return target, zero, zero, speed, speed_up, speed_dn
         if self._rtl_stage == "return":
-            target = (hn, he, return_down)
+            target, vel, acc = self._rtl_return_leg(hn, he, return_down, speed)
             if (
                 math.hypot(self.pos[0] - hn, self.pos[1] - he) < 0.5
                 and math.hypot(self.vel[0], self.vel[1]) < 0.3
             ):
                 self._rtl_stage = "loiter"
                 self._rtl_stage_time_s = self.time_s
-            return target, zero, zero, speed, speed_up, speed_dn
+            return target, vel, acc, speed, speed_up, speed_dn
         if self._rtl_stage == "loiter":
             if self.time_s - self._rtl_stage_time_s >= self._p("RTL_LOIT_TIME") / 1000.0:
                 self._rtl_stage = "land"
             return (hn, he, return_down), zero, zero, speed, speed_up, speed_dn
         return self._land_targets(speed, (hn, he))
+
+    def _rtl_return_leg(
+        self, home_n: float, home_e: float, down: float, speed_m_s: float
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
+        """RTL's way home as AC_WPNav flies it: one S-curve leg (WPNAV_JERK, WPNAV_ACCEL, the RTL speed)
+        from where the return began, as position + velocity + acceleration targets (planned once)."""
+        if self._rtl_leg is None:  # from the stopping point at RTL's start, as ModeRTL builds its path
+            origin = (self._hold_pos[0], self._hold_pos[1])
+            curve = StraightSCurve(
+                math.hypot(home_n - origin[0], home_e - origin[1]),
+                max(self._p("WPNAV_JERK"), 0.1),
+                max(self._p("WPNAV_ACCEL") / 100.0, 0.1),
+                max(speed_m_s, 0.1),
+            )
+            self._rtl_leg = (origin, self.time_s, curve)
+        (origin_n, origin_e), start_s, curve = self._rtl_leg
+        length_m = curve.length_m
+        un, ue = ((home_n - origin_n) / length_m, (home_e - origin_e) / length_m) if length_m > 0 else (0, 0)
+        dist_m, vel_m_s, acc_m_s2 = curve.at(self.time_s - start_s)
+        return (
+            (origin_n + un * dist_m, origin_e + ue * dist_m, down),
+            (un * vel_m_s, ue * vel_m_s, 0.0),
+            (un * acc_m_s2, ue * acc_m_s2, 0.0),
+        )
 
     def _auto_targets(
         self, speed_h: float, speed_up: float, speed_dn: float
@@ -1085,6 +1114,7 @@ class SimCopter:
             self._auto_hold_until_s = None
             self._rtl_stage = "climb"
             self._rtl_stage_time_s = self.time_s
+            self._rtl_leg = None
             self._rtl_entry_down = self.pos[2]
             self._hold_pos = (self.pos[0], self.pos[1], self.pos[2])
             if item.command == CMD_NAV_TAKEOFF:
