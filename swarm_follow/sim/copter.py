@@ -101,6 +101,7 @@ from typing import Any
 import numpy as np
 
 from swarm_follow.geo import LocalFrame
+from swarm_follow.sim import follow as ap_follow
 
 GRAVITY_M_S2 = 9.80665
 _DRAG_TERMINAL_SPEED_M_S = 20.0  # airspeed at which drag equals the tilt-limited thrust (SITL-like)
@@ -124,6 +125,7 @@ class CopterMode(IntEnum):
     POSHOLD = 16
     BRAKE = 17
     SMART_RTL = 21
+    FOLLOW = 23
 
 
 SUPPORTED_MODES = frozenset(
@@ -137,11 +139,13 @@ SUPPORTED_MODES = frozenset(
         CopterMode.LAND,
         CopterMode.POSHOLD,
         CopterMode.BRAKE,
+        CopterMode.FOLLOW,
     }
 )
 _MODES_NEEDING_POSITION = frozenset(
     {
         CopterMode.AUTO,
+        CopterMode.FOLLOW,
         CopterMode.GUIDED,
         CopterMode.LOITER,
         CopterMode.RTL,
@@ -183,6 +187,24 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "FENCE_MARGIN": (2, ParamType.REAL32),
     "FENCE_RADIUS": (300, ParamType.REAL32),
     "FENCE_TYPE": (7, ParamType.INT8),
+    # AP_Follow's var_info (Copter build): FOLL_ENABLE hides the others from the list while 0
+    "FOLL_ENABLE": (0, ParamType.INT8),
+    "FOLL_SYSID": (0, ParamType.INT16),
+    "FOLL_DIST_MAX": (100, ParamType.REAL32),
+    "FOLL_OFS_TYPE": (0, ParamType.INT8),
+    "FOLL_OFS_X": (0, ParamType.REAL32),
+    "FOLL_OFS_Y": (0, ParamType.REAL32),
+    "FOLL_OFS_Z": (0, ParamType.REAL32),
+    "FOLL_YAW_BEHAVE": (1, ParamType.INT8),
+    "FOLL_POS_P": (0.1, ParamType.REAL32),
+    "FOLL_ALT_TYPE": (1, ParamType.INT8),
+    "FOLL_OPTIONS": (0, ParamType.INT16),
+    "FOLL_ACCEL_NE": (2.5, ParamType.REAL32),
+    "FOLL_JERK_NE": (5, ParamType.REAL32),
+    "FOLL_ACCEL_D": (2.5, ParamType.REAL32),
+    "FOLL_JERK_D": (5, ParamType.REAL32),
+    "FOLL_ACCEL_H": (90, ParamType.REAL32),
+    "FOLL_JERK_H": (360, ParamType.REAL32),
     "GUID_OPTIONS": (0, ParamType.INT32),
     "GUID_TIMEOUT": (3, ParamType.REAL32),
     "LAND_ALT_LOW": (1000, ParamType.INT16),
@@ -453,6 +475,7 @@ class SimCopter:
         self._gust = [0.0, 0.0, 0.0]
         self._fence_breached = False
         self._last_prearm_text_s = -1e9
+        self.follow = ap_follow.LeadFollower(self.params)
 
     # ------------------------------------------------------------------ parameters
 
@@ -572,6 +595,12 @@ class SimCopter:
         if new in _MODES_NEEDING_POSITION and not self.position_ok:
             self._text(SEVERITY_WARNING, f"Mode change failed: {new.name} requires position")
             return False
+        if new == CopterMode.FOLLOW and not self.follow.enabled:  # ModeFollow::init
+            self._text(SEVERITY_WARNING, "Set FOLL_ENABLE = 1")
+            self._text(SEVERITY_WARNING, "Mode change to FOLLOW failed: init failed")
+            return False
+        if self.mode == CopterMode.FOLLOW:  # ModeFollow::exit
+            self.follow.clear_offsets_if_required()
         if new == CopterMode.AUTO and self.armed and self.landed and not self._mission_starts_with_takeoff():
             self._text(SEVERITY_WARNING, "Auto: Missing Takeoff Cmd")
             return False
@@ -589,6 +618,8 @@ class SimCopter:
             self._rtl_stage = "climb"
             self._rtl_stage_time_s = self.time_s
             self._rtl_entry_down = self.pos[2]
+        elif m == CopterMode.FOLLOW and self.follow.shaping_requested:
+            self._text(SEVERITY_WARNING, "FOLL_ACCEL_H>0: sim follows unshaped")
         elif m == CopterMode.AUTO:
             self._auto_done = False
             self._auto_item_started = False
@@ -791,6 +822,7 @@ class SimCopter:
             self._text(SEVERITY_INFO, "EKF3 IMU0 is using GPS")
             self._emit(HomeChanged())
         self._update_noise(dt_s)
+        self.follow.update_estimates(self.time_boot_ms, self.reported_ned() if self.position_ok else None)
         if not self.armed:
             self._step_disarmed(dt_s)
             return
@@ -915,6 +947,8 @@ class SimCopter:
             return None, vel, acc, math.inf, math.inf, math.inf
         if m in (CopterMode.LOITER, CopterMode.BRAKE, CopterMode.POSHOLD):
             return self._hold_pos, zero, zero, speed_h, speed_up, speed_dn
+        if m == CopterMode.FOLLOW:
+            return self._follow_targets()
         if m == CopterMode.LAND:
             return self._land_targets(speed_h)
         if m == CopterMode.RTL:
@@ -925,6 +959,60 @@ class SimCopter:
             return None, (0.0, 0.0, 0.0), zero, math.inf, speed_up, speed_dn
         # STABILIZE (no RC: throttle at minimum): level attitude, controlled descent
         return None, (self.vel[0], self.vel[1], 3.0), zero, math.inf, speed_up, 3.0
+
+    def _follow_targets(
+        self,
+    ) -> tuple[
+        tuple[float, float, float] | None,
+        tuple[float, float, float],
+        tuple[float, float, float],
+        float,
+        float,
+        float,
+    ]:
+        """``ModeFollow::run`` (see :mod:`swarm_follow.sim.follow`): the offset point's position and velocity
+        into the shaper at WPNAV speeds, yaw per FOLL_YAW_BEHAVE; no valid estimate → velocity 0, yaw held."""
+        params = self.params
+        own = self.reported_ned()
+        text = self.follow.init_offsets_if_required(own)
+        if text is not None:
+            self._text(SEVERITY_INFO, text)
+        speed_h = params["WPNAV_SPEED"] / 100.0  # wp_nav->get_default_speed_NE_cms(), not DO_CHANGE_SPEED
+        speed_up = params["WPNAV_SPEED_UP"] / 100.0
+        speed_dn = params["WPNAV_SPEED_DN"] / 100.0
+        target = self.follow.offset_target()
+        if target is None:
+            self._yaw = _Yaw(mode="hold", target_rad=self._yaw_cmd_rad)
+            return None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), math.inf, speed_up, speed_dn
+        yaw_rad, _yaw_rate = ap_follow.follow_yaw_rad(
+            int(params["FOLL_YAW_BEHAVE"]),
+            target,
+            (self._traj_pos[0], self._traj_pos[1], self._traj_pos[2]),
+            self._yaw_cmd_rad,
+        )
+        self._yaw = _Yaw(mode="fixed", target_rad=wrap_pi(yaw_rad))
+        return target.pos_ned_m, target.vel_ned_m_s, target.acc_ned_m_s2, speed_h, speed_up, speed_dn
+
+    def handle_lead_message(self, sender_sysid: int, lead: ap_follow.LeadPosition | None) -> bool:
+        """AP_Follow's look at a received MAVLink message (``lead``: its GLOBAL_POSITION_INT fields, None
+        for another type), from any system; True when taken as the lead's position."""
+        return self.follow.handle_message(
+            sender_sysid, self.sysid, self.time_boot_ms, lead, self._lead_to_ned
+        )
+
+    def _lead_to_ned(
+        self, lat_deg: float, lon_deg: float, alt_m: float, relative: bool
+    ) -> tuple[float, float, float] | None:
+        if not self.ready:  # no EKF origin yet: Location::get_vector_from_origin_NEU fails
+            return None
+        north, east, _ = self.frame.to_ned(lat_deg, lon_deg, self.origin_alt_m)
+        down = self.home_ned_m[2] - alt_m if relative else self.origin_alt_m - alt_m
+        return north, east, down
+
+    @property
+    def time_boot_ms(self) -> int:
+        """The autopilot clock (``AP_HAL::millis()``): simulated milliseconds since boot."""
+        return int(self.time_s * 1000.0)
 
     def _land_descent_rate_m_s(self) -> float:
         low_m = self._p("LAND_ALT_LOW") / 100.0

@@ -34,6 +34,12 @@ Behaviour, after ArduPilot's ``GCS_MAVLINK`` / ``GCS_MAVLINK_Copter``:
   MISSION_ITEM(_INT) with ``current = 2`` is a GUIDED "fly to here" (MAVProxy's ``guided`` command).
 * SET_POSITION_TARGET_GLOBAL_INT / _LOCAL_NED go to :meth:`SimCopter.set_guided_target` (frames 0/3/5/6/10/11
   and 1/7/8/9; other frames and invalid lat/lon are ignored, as Copter). TIMESYNC is answered.
+* **FOLLOW** (AP_Follow, :mod:`swarm_follow.sim.follow`): every received message, from any system, is shown
+  to :meth:`SimCopter.handle_lead_message` (as ``GCS_MAVLINK::handle_message`` calls ``AP_Follow::handle_msg``
+  before its own dispatch); a GLOBAL_POSITION_INT is the lead's position when its *sender* sysid is
+  FOLL_SYSID and not our own. While FOLL_ENABLE is 0 the other FOLL_* parameters are left out of
+  PARAM_REQUEST_LIST and the parameter count (ArduPilot's hidden disabled groups); they can still be read and
+  set by name.
 
 Not done (ArduPilot does): forwarding messages between links, MAVLink signing, MAVLink FTP (answered with
 NAKs so clients fall back to the plain parameter protocol), PARAM_EXT, the MAVn_/SRn_ stream-rate parameters.
@@ -63,6 +69,7 @@ from swarm_follow.sim.copter import (
     StatusText,
     wrap_pi,
 )
+from swarm_follow.sim.follow import LeadPosition
 
 log = logging.getLogger(__name__)
 
@@ -268,9 +275,12 @@ class MavlinkEndpoint:
             return
         self.messages_received += 1
         handler = self._handlers.get(name)
-        if handler is None:
-            return
         try:
+            self.copter.handle_lead_message(
+                msg.get_srcSystem(), _lead_position(msg) if name == "GLOBAL_POSITION_INT" else None
+            )
+            if handler is None:
+                return
             handler(msg)
         except Exception:  # a bug or an absurd value must never take the vehicle down
             log.exception("error handling %s", name)
@@ -597,13 +607,15 @@ class MavlinkEndpoint:
     # ------------------------------------------------------------------ parameters
 
     def _param_names(self) -> list[str]:
+        if self.copter.params["FOLL_ENABLE"] == 0:  # AP_PARAM_FLAG_ENABLE: the disabled group is hidden
+            return [n for n in self.copter.params if not n.startswith("FOLL_") or n == "FOLL_ENABLE"]
         return list(self.copter.params)
 
     def _send_param(self, name: str, index: int) -> None:
         c = self.copter
         self.send(
             M.MAVLink_param_value_message(
-                name.encode(), c.params[name], int(c.param_type(name)), len(c.params), index
+                name.encode(), c.params[name], int(c.param_type(name)), len(self._param_names()), index
             )
         )
 
@@ -1039,6 +1051,12 @@ class _ParamChanged:
     def __init__(self, name: str, index: int) -> None:
         self.name = name
         self.index = index
+
+
+def _lead_position(msg: Any) -> LeadPosition:
+    return LeadPosition(
+        msg.time_boot_ms, msg.lat, msg.lon, msg.alt, msg.relative_alt, msg.vx, msg.vy, msg.vz, msg.hdg
+    )
 
 
 def _param_id(raw: Any) -> str:

@@ -1,0 +1,414 @@
+"""ArduPilot's AP_Follow (the lead estimator behind Copter's FOLLOW mode, mode 23), as a pure model.
+
+Modelled on ArduCopter V4.7.0-dev (commit 90700977): ``libraries/AP_Follow/AP_Follow.cpp`` and
+``ArduCopter/mode_follow.cpp``. No I/O and no clocks: the copter calls :meth:`LeadFollower.handle_message`
+for every MAVLink message it receives, :meth:`LeadFollower.update_estimates` once per physics step (Copter
+does it in ``read_inertia``, a fast task before the mode runs) and reads :meth:`LeadFollower.offset_target`
+when it flies FOLLOW. Times are integer milliseconds of the follower's own clock, as ``AP_HAL::millis()``.
+
+Message intake (``handle_msg``, ``should_handle_message``, ``handle_global_position_int_message``)
+----------------------------------------------------------------------------------------------------
+* Every message first runs the 10 s check: no lead position for 10 s → the estimate is invalid and a
+  FOLL_SYSID that was adopted automatically is cleared back to 0.
+* A GLOBAL_POSITION_INT is taken only when FOLL_ENABLE is set, the *sender* sysid is not our own MAV_SYSID
+  and (FOLL_SYSID = 0 or sender = FOLL_SYSID); with FOLL_SYSID = 0 the first sender is adopted (the
+  parameter itself is set, as ``_sysid.set()`` does). lat = lon = 0 is rejected; so is ``hdg`` > 36000
+  (unknown) with FOLL_OFS_TYPE 1; otherwise an unknown heading keeps the previous one.
+* Position: FOLL_ALT_TYPE 1 takes ``relative_alt`` as height above *this* vehicle's home, 0 takes ``alt``
+  AMSL; both become NED metres about this vehicle's EKF origin. Velocity from ``vx, vy, vz`` (cm/s). GLOBAL
+  _POSITION_INT carries no acceleration and no heading rate: both stay 0.
+* Time: the lead's ``time_boot_ms`` is mapped onto our clock by ArduPilot's ``JitterCorrection`` (max lag
+  500 ms, 100 samples): offset = the smallest (arrival − sent) seen, so the *age* used below counts the
+  transport delay of the fastest packet as zero and never more than 500 ms.
+* After an update, ``estimate_error_too_large`` invalidates the estimate when it is more than
+  FOLL_ACCEL_NE·(1.5 s)² from the new sample (5.6 m by default), or its velocity more than the jerk-limited
+  Δv of 3 s (6.25 m/s); vertical likewise with FOLL_ACCEL_D / FOLL_JERK_D.
+
+Estimate (``update_estimates``) with the kinematic shaping off
+-------------------------------------------------------------
+Shaping is on only when all six of FOLL_ACCEL_NE, FOLL_JERK_NE, FOLL_ACCEL_D, FOLL_JERK_D, FOLL_ACCEL_H,
+FOLL_JERK_H are > 0 (``valid_kinematic_params``); the swarm's baseline writes FOLL_ACCEL_H 0. Then, each
+step, with ``dt`` = now − the (corrected) time of the latest sample::
+
+    p_lead = p_msg + v_msg·dt          (+ ½·a·dt², a = 0 from GLOBAL_POSITION_INT)
+    v_lead = v_msg,  ψ_lead = hdg      (+ ψ̇·dt, ψ̇ = 0)
+    p_target = p_lead + R(ψ_lead)·(FOLL_OFS_X, FOLL_OFS_Y, FOLL_OFS_Z)   (FOLL_OFS_TYPE 1: X fwd, Y right, Z down)
+    p_target = p_lead + (FOLL_OFS_X, _Y, _Z) as north, east, down          (FOLL_OFS_TYPE 0)
+    v_target = v_lead
+
+and the estimate is invalid (FOLLOW holds) when the latest sample is older than 3 s (AP_FOLLOW_TIMEOUT_MS,
+not configurable), when this vehicle has no position, or when FOLL_DIST_MAX > 0 and the *undelayed* lead
+sample is more than FOLL_DIST_MAX from this vehicle (3-D distance, to the lead itself, not to the slot).
+All-zero offsets are initialised on the first valid estimate to where the vehicle is relative to the lead
+("Relative follow offset loaded"; FOLL_OFS_TYPE 0: "N-E-D follow offset loaded" and FOLL_OFS_TYPE set to 0)
+and cleared again when FOLLOW is left.
+
+What mode FOLLOW does with it (``ModeFollow::run``)
+---------------------------------------------------
+In this build FOLLOW gives the offset point's position *and* velocity to the position controller
+(``input_pos_vel_accel_NE_cm`` / ``_U_cm``, speed and acceleration limits WPNAV_SPEED, WPNAV_ACCEL,
+WPNAV_SPEED_UP/DN, WPNAV_ACCEL_Z, the correction not limiting the total): the same jerk-limited shaper as a
+GUIDED position+velocity target, ``v_in = v_target + sqrt_controller(p_target − p_traj)`` limited to
+WPNAV_SPEED. **FOLL_POS_P is not used by Copter in this build** (it was the gain of the older law
+``v = v_lead + FOLL_POS_P·(p_target − p)``; the parameter is still stored and reported). Yaw
+(FOLL_YAW_BEHAVE): 0 keeps the current heading target; 1 "face the lead" computes the angle of
+``p_lead[m] − pos_target[cm]`` (a units mix-up in this build, reproduced: the vehicle points roughly away
+from its EKF origin rather than at the lead) when the lead is more than 1 m from the origin; 2 the lead's
+heading (and its rate, always 0 here); 3 the offset velocity's direction when faster than 1 m/s. Invalid
+estimate: velocity 0 (brake to a hover, no position hold target), heading held.
+
+Not modelled (read the source for these)
+----------------------------------------
+* The **kinematic shaping** of the estimate (FOLL_ACCEL_H and the five other limits all > 0, ArduPilot's
+  default): ``shape_pos_vel_accel_xy`` of the estimate towards the dead-reckoned sample, heading shaped
+  by ``shape_angle_vel_accel``, and the offset velocity/acceleration terms ``(ofs × ẑ)·|ofs|·ψ̇`` /
+  ``·ψ̈`` (wrong sign, |offset|², fixed upstream after this build). Here that configuration falls back to
+  the unshaped estimate above, and :attr:`LeadFollower.shaping_requested` is True so the copter can warn;
+  SITL's behaviour with it is far worse on a 50 m offset (CONTEXT §3: 58 m RMS).
+* FOLLOW_TARGET messages (and the rule that once they are used GLOBAL_POSITION_INT is ignored), the mount
+  option (FOLL_OPTIONS bit 0), the ``distance/bearing to target`` reporting (NAV_CONTROLLER_OUTPUT), the
+  onboard FOLL log, 32-bit millisecond wrap-around. Geodetic conversion is exact (ECEF) instead of
+  ArduPilot's flat-earth ``get_distance_NE``: centimetres apart at these ranges.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, MutableMapping
+from dataclasses import dataclass
+
+TIMEOUT_MS = 3000
+"""AP_FOLLOW_TIMEOUT_MS: a lead sample older than this invalidates the estimate (FOLLOW holds)."""
+SYSID_TIMEOUT_MS = 10000
+"""AP_FOLLOW_SYSID_TIMEOUT_MS: an automatically adopted FOLL_SYSID is forgotten after this silence."""
+OFFSET_TYPE_NED = 0
+OFFSET_TYPE_RELATIVE = 1
+ALT_TYPE_RELATIVE = 1
+YAW_NONE = 0
+YAW_FACE_LEAD = 1
+YAW_SAME_AS_LEAD = 2
+YAW_DIR_OF_FLIGHT = 3
+
+Vec3 = tuple[float, float, float]
+LeadToNed = Callable[[float, float, float, bool], Vec3 | None]
+"""``(lat_deg, lon_deg, alt_m, relative) -> NED about the EKF origin`` (None: no origin yet)."""
+
+
+class JitterCorrection:
+    """ArduPilot's ``JitterCorrection`` (``AP_RTC``): an offboard timestamp mapped into the local clock.
+
+    ``link_offset`` = the smallest (local − offboard) seen (a message cannot come from the future), clamped
+    so no message is older than ``max_lag_ms``; every ``convergence_loops`` samples it is reset to that
+    window's minimum (to follow clock drift). Microseconds internally, as the original."""
+
+    def __init__(self, max_lag_ms: int = 500, convergence_loops: int = 100) -> None:
+        self.max_lag_ms = max_lag_ms
+        self.convergence_loops = convergence_loops
+        self.link_offset_us = 0
+        self.initialised = False
+        self.min_sample_us = 0
+        self.min_sample_counter = 0
+
+    def correct_us(self, offboard_us: int, local_us: int) -> int:
+        diff_us = local_us - offboard_us
+        if not self.initialised or diff_us < self.link_offset_us:
+            self.link_offset_us = diff_us
+            self.initialised = True
+        estimate_us = offboard_us + self.link_offset_us
+        if estimate_us + self.max_lag_ms * 1000 < local_us:
+            estimate_us = local_us - self.max_lag_ms * 1000
+            self.link_offset_us = estimate_us - offboard_us
+        if self.min_sample_counter == 0:
+            self.min_sample_us = diff_us
+        self.min_sample_counter += 1
+        if diff_us < self.min_sample_us:
+            self.min_sample_us = diff_us
+        if self.min_sample_counter == self.convergence_loops:
+            self.link_offset_us = self.min_sample_us
+            self.min_sample_counter = 0
+        return estimate_us
+
+    def correct_ms(self, offboard_ms: int, local_ms: int) -> int:
+        """``correct_offboard_timestamp_msec``."""
+        return self.correct_us(offboard_ms * 1000, local_ms * 1000) // 1000
+
+
+@dataclass(frozen=True)
+class LeadPosition:
+    """The fields of a GLOBAL_POSITION_INT AP_Follow reads (MAVLink units)."""
+
+    time_boot_ms: int
+    lat_e7: int
+    lon_e7: int
+    alt_mm: int
+    relative_alt_mm: int
+    vx_cm_s: int
+    vy_cm_s: int
+    vz_cm_s: int
+    hdg_cdeg: int
+
+
+@dataclass(frozen=True)
+class FollowTarget:
+    """The estimate with the offset applied (``get_ofs_pos_vel_accel_NED_m``) plus what yaw needs."""
+
+    pos_ned_m: Vec3
+    vel_ned_m_s: Vec3
+    acc_ned_m_s2: Vec3
+    lead_pos_ned_m: Vec3
+    heading_rad: float
+    heading_rate_rad_s: float
+
+
+def rotate_ne(north: float, east: float, angle_rad: float) -> tuple[float, float]:
+    """``Vector2f::rotate``: (x, y) = (north, east) turned by ``angle_rad`` (positive = clockwise on a
+    compass), so a body (forward, right) vector turned by the heading gives (north, east)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return north * c - east * s, north * s + east * c
+
+
+def calc_max_velocity_change(accel_max: float, jerk_max: float, timeout_s: float) -> float:
+    """The largest velocity change in ``timeout_s`` under jerk/acceleration limits (``AP_Follow``)."""
+    if accel_max <= 0.0 or jerk_max <= 0.0:
+        return 0.0
+    t_jerk = accel_max / jerk_max
+    if timeout_s >= 2.0 * t_jerk:
+        return 2.0 * (0.5 * accel_max * t_jerk) + accel_max * (timeout_s - 2.0 * t_jerk)
+    return 0.5 * jerk_max * (timeout_s * 0.5) ** 2
+
+
+class LeadFollower:
+    """AP_Follow's state for one vehicle (see the module docstring). ``params`` is the vehicle's parameter
+    table (read live; FOLL_SYSID and FOLL_OFS_* are written back where AP_Follow sets them)."""
+
+    def __init__(self, params: MutableMapping[str, float]) -> None:
+        self.params = params
+        self.jitter = JitterCorrection(500)
+        self.last_location_update_ms = 0
+        self.target_pos_ned_m: Vec3 = (0.0, 0.0, 0.0)
+        self.target_vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
+        self.target_heading_deg = 0.0
+        self.target_heading_rate_deg_s = 0.0
+        self.estimate_valid = False
+        self.estimate_pos_ned_m: Vec3 = (0.0, 0.0, 0.0)
+        self.estimate_vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
+        self.estimate_heading_rad = 0.0
+        self.estimate_heading_rate_rad_s = 0.0
+        self.ofs_pos_ned_m: Vec3 = (0.0, 0.0, 0.0)
+        self.ofs_vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
+        self.automatic_sysid = False
+        self.sysid_used = 0
+        self.offsets_were_zero = False
+        self.accepted = 0
+        self.rejected = 0
+
+    # ------------------------------------------------------------------ parameters
+
+    @property
+    def enabled(self) -> bool:
+        return int(self.params["FOLL_ENABLE"]) != 0
+
+    @property
+    def sysid(self) -> int:
+        return int(self.params["FOLL_SYSID"])
+
+    @property
+    def offset_m(self) -> Vec3:
+        p = self.params
+        return p["FOLL_OFS_X"], p["FOLL_OFS_Y"], p["FOLL_OFS_Z"]
+
+    @property
+    def shaping_requested(self) -> bool:
+        """``valid_kinematic_params``: ArduPilot would shape the estimate (not modelled here)."""
+        p = self.params
+        names = (
+            "FOLL_ACCEL_NE",
+            "FOLL_JERK_NE",
+            "FOLL_ACCEL_D",
+            "FOLL_JERK_D",
+            "FOLL_ACCEL_H",
+            "FOLL_JERK_H",
+        )
+        return all(p[n] > 0.0 for n in names)
+
+    def have_target(self, now_ms: int) -> bool:
+        """Enabled and a lead sample no older than 3 s."""
+        if not self.enabled:
+            return False
+        return self.last_location_update_ms != 0 and now_ms - self.last_location_update_ms <= TIMEOUT_MS
+
+    # ------------------------------------------------------------------ message intake
+
+    def handle_message(self, sender_sysid: int, own_sysid: int, now_ms: int, lead: LeadPosition | None,
+                       to_ned: LeadToNed) -> bool:  # fmt: skip
+        """``AP_Follow::handle_msg`` for one received message (``lead`` = its GLOBAL_POSITION_INT fields,
+        None for any other message type). Returns True when the sample was taken."""
+        if self.last_location_update_ms == 0 or now_ms - self.last_location_update_ms > SYSID_TIMEOUT_MS:
+            if self.automatic_sysid:
+                self.params["FOLL_SYSID"] = 0.0
+                self.sysid_used = 0
+            self.estimate_valid = False
+        if lead is None:
+            return False
+        if not self.enabled or sender_sysid == own_sysid or (self.sysid != 0 and sender_sysid != self.sysid):
+            self.rejected += 1
+            return False
+        if not self._take_global_position_int(sender_sysid, now_ms, lead, to_ned):
+            self.rejected += 1
+            return False
+        self.accepted += 1
+        if self._estimate_error_too_large():
+            self.estimate_valid = False
+        return True
+
+    def _take_global_position_int(self, sender_sysid: int, now_ms: int, lead: LeadPosition,
+                                  to_ned: LeadToNed) -> bool:  # fmt: skip
+        if lead.lat_e7 == 0 and lead.lon_e7 == 0:
+            return False
+        relative = int(self.params["FOLL_ALT_TYPE"]) == ALT_TYPE_RELATIVE
+        # Location keeps centimetres: relative_alt / 10, alt / 10 (integer division toward zero)
+        alt_cm = int((lead.relative_alt_mm if relative else lead.alt_mm) / 10)
+        pos = to_ned(lead.lat_e7 * 1e-7, lead.lon_e7 * 1e-7, alt_cm / 100.0, relative)
+        if pos is None or not all(math.isfinite(v) for v in pos):
+            return False
+        self.target_pos_ned_m = pos
+        self.target_vel_ned_m_s = (lead.vx_cm_s * 0.01, lead.vy_cm_s * 0.01, lead.vz_cm_s * 0.01)
+        if 0 <= lead.hdg_cdeg <= 36000:
+            self.target_heading_deg = lead.hdg_cdeg * 0.01
+        elif int(self.params["FOLL_OFS_TYPE"]) == OFFSET_TYPE_RELATIVE:
+            return False
+        else:
+            self.target_heading_rate_deg_s = 0.0
+        self.last_location_update_ms = self.jitter.correct_ms(lead.time_boot_ms, now_ms)
+        if self.sysid == 0:
+            self.params["FOLL_SYSID"] = float(sender_sysid)
+            self.sysid_used = 0
+            self.estimate_valid = False
+            self.automatic_sysid = True
+        return True
+
+    def _estimate_error_too_large(self) -> bool:
+        p = self.params
+        timeout_s = TIMEOUT_MS * 0.001
+        pos_h = p["FOLL_ACCEL_NE"] * (timeout_s * 0.5) ** 2
+        pos_v = p["FOLL_ACCEL_D"] * (timeout_s * 0.5) ** 2
+        vel_h = calc_max_velocity_change(p["FOLL_ACCEL_NE"], p["FOLL_JERK_NE"], timeout_s)
+        vel_v = calc_max_velocity_change(p["FOLL_ACCEL_D"], p["FOLL_JERK_D"], timeout_s)
+        e, t = self.estimate_pos_ned_m, self.target_pos_ned_m
+        ev, tv = self.estimate_vel_ned_m_s, self.target_vel_ned_m_s
+        return (
+            math.hypot(e[0] - t[0], e[1] - t[1]) > pos_h
+            or math.hypot(ev[0] - tv[0], ev[1] - tv[1]) > vel_h
+            or abs(e[2] - t[2]) > pos_v
+            or abs(ev[2] - tv[2]) > vel_v
+        )
+
+    # ------------------------------------------------------------------ estimate
+
+    def update_estimates(self, now_ms: int, own_pos_ned_m: Vec3 | None) -> None:
+        """``AP_Follow::update_estimates`` without the kinematic shaping (see the module docstring)."""
+        if not self.have_target(now_ms):
+            self.estimate_valid = False
+            return
+        if self.sysid != self.sysid_used:
+            self.sysid_used = self.sysid
+            self.estimate_valid = False
+        dt_s = (now_ms - self.last_location_update_ms) * 0.001
+        tp, tv = self.target_pos_ned_m, self.target_vel_ned_m_s
+        self.estimate_pos_ned_m = (tp[0] + tv[0] * dt_s, tp[1] + tv[1] * dt_s, tp[2] + tv[2] * dt_s)
+        self.estimate_vel_ned_m_s = tv
+        heading_rate_rad_s = math.radians(self.target_heading_rate_deg_s)
+        self.estimate_heading_rad = math.radians(self.target_heading_deg) + heading_rate_rad_s * dt_s
+        self.estimate_heading_rate_rad_s = heading_rate_rad_s
+        self.estimate_valid = True
+        ox, oy, oz = self.offset_m
+        if (
+            not (ox == 0.0 and oy == 0.0 and oz == 0.0)
+            and int(self.params["FOLL_OFS_TYPE"]) != OFFSET_TYPE_NED
+        ):
+            ox, oy = rotate_ne(ox, oy, self.estimate_heading_rad)
+        ep = self.estimate_pos_ned_m
+        self.ofs_pos_ned_m = (ep[0] + ox, ep[1] + oy, ep[2] + oz)
+        self.ofs_vel_ned_m_s = self.estimate_vel_ned_m_s
+        if own_pos_ned_m is None:
+            self.estimate_valid = False
+            return
+        dist_max_m = self.params["FOLL_DIST_MAX"]
+        if dist_max_m > 0.0 and math.dist(tp, own_pos_ned_m) > dist_max_m:
+            self.estimate_valid = False
+
+    def offset_target(self) -> FollowTarget | None:
+        """The offset point's position/velocity/acceleration and the lead's heading, or None (hold)."""
+        if not self.estimate_valid:
+            return None
+        return FollowTarget(
+            self.ofs_pos_ned_m,
+            self.ofs_vel_ned_m_s,
+            (0.0, 0.0, 0.0),
+            self.estimate_pos_ned_m,
+            self.estimate_heading_rad,
+            self.estimate_heading_rate_rad_s,
+        )
+
+    # ------------------------------------------------------------------ offsets
+
+    def init_offsets_if_required(self, own_pos_ned_m: Vec3 | None) -> str | None:
+        """All-zero offsets → where the vehicle is relative to the lead. Returns the STATUSTEXT, if any."""
+        if self.offset_m != (0.0, 0.0, 0.0):
+            return None
+        self.offsets_were_zero = True
+        if not self.estimate_valid or own_pos_ned_m is None:
+            return None
+        tp = self.target_pos_ned_m
+        dn, de, dd = (own_pos_ned_m[0] - tp[0], own_pos_ned_m[1] - tp[1], own_pos_ned_m[2] - tp[2])
+        if int(self.params["FOLL_OFS_TYPE"]) == OFFSET_TYPE_RELATIVE:
+            dn, de = rotate_ne(dn, de, -self.estimate_heading_rad)
+            text = "Relative follow offset loaded"
+        else:
+            self.params["FOLL_OFS_TYPE"] = float(OFFSET_TYPE_NED)
+            text = "N-E-D follow offset loaded"
+        self.params["FOLL_OFS_X"], self.params["FOLL_OFS_Y"], self.params["FOLL_OFS_Z"] = dn, de, dd
+        return text
+
+    def clear_offsets_if_required(self) -> None:
+        """Offsets that were initialised automatically go back to zero (leaving FOLLOW)."""
+        if self.offsets_were_zero:
+            self.params["FOLL_OFS_X"] = self.params["FOLL_OFS_Y"] = self.params["FOLL_OFS_Z"] = 0.0
+            self.offsets_were_zero = False
+
+
+def follow_yaw_rad(
+    behaviour: int, target: FollowTarget, pos_target_ned_m: Vec3, current_yaw_rad: float
+) -> tuple[float, float]:
+    """``ModeFollow::run``'s heading (rad) and heading rate (rad/s) for FOLL_YAW_BEHAVE ``behaviour``.
+
+    ``pos_target_ned_m`` is the position controller's target; ``current_yaw_rad`` the attitude target's yaw
+    (kept for behaviour 0, and by 1/3 when their condition fails)."""
+    if behaviour == YAW_FACE_LEAD:
+        lead = target.lead_pos_ned_m
+        if lead[0] ** 2 + lead[1] ** 2 > 1.0:
+            # this build: metres minus centimetres (get_pos_target_NEU_cm), reproduced as is
+            dn = lead[0] - pos_target_ned_m[0] * 100.0
+            de = lead[1] - pos_target_ned_m[1] * 100.0
+            return math.atan2(de, dn), 0.0
+        return current_yaw_rad, 0.0
+    if behaviour == YAW_SAME_AS_LEAD:
+        return target.heading_rad, target.heading_rate_rad_s
+    if behaviour == YAW_DIR_OF_FLIGHT:
+        vn, ve = target.vel_ned_m_s[0], target.vel_ned_m_s[1]
+        if vn * vn + ve * ve > 1.0:
+            return math.atan2(ve, vn), 0.0
+        return current_yaw_rad, 0.0
+    return current_yaw_rad, 0.0
+
+
+__all__ = [
+    "TIMEOUT_MS",
+    "FollowTarget",
+    "JitterCorrection",
+    "LeadFollower",
+    "LeadPosition",
+    "calc_max_velocity_change",
+    "follow_yaw_rad",
+    "rotate_ne",
+]
