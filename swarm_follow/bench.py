@@ -298,9 +298,13 @@ def normalize_params(controller: str, params: Mapping[str, float]) -> tuple[tupl
 
 
 def allowed_estimators(controller: str, estimators: Sequence[str]) -> list[str]:
-    """The estimators a law flies with: the thesis laws only ``none``/``cv`` (as in the thesis)."""
+    """The estimators a law flies with: the thesis laws only ``none``/``cv`` (as in the thesis);
+    ``ardupilot-follow`` one (FOLLOW dead-reckons the relayed packets itself; the node's estimator only
+    serves its logged slot estimate, so other estimators would fly the same flight again)."""
     if controller in THESIS_LAWS:
         return [e for e in estimators if e in THESIS_ESTIMATORS]
+    if controller == ARDUPILOT_FOLLOW:
+        return [DEFAULT_ESTIMATOR] if DEFAULT_ESTIMATOR in estimators else list(estimators[:1])
     return list(estimators)
 
 
@@ -1492,7 +1496,8 @@ def run_bench(
 
 
 ARDUPILOT_FOLLOW = "ardupilot-follow"
-"""ArduPilot's own FOLLOW mode as a follower law: a baseline on SITL (``--backend ardupilot``) only."""
+"""ArduPilot's own FOLLOW mode as a follower law (the baseline): on the embedded simulator's FOLLOW model
+(:mod:`swarm_follow.sim.follow`, virtual time like every law) or on SITL (``--backend ardupilot``)."""
 
 
 @dataclass
