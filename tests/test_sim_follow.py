@@ -152,7 +152,8 @@ def test_offset_rotated_by_the_leads_heading() -> None:
     ned = LeadFollower(_params(FOLL_OFS_TYPE=0, FOLL_OFS_X=10.0, FOLL_OFS_Y=5.0, FOLL_OFS_Z=0.0))
     _take(ned, _lead(1000, north_m=100.0, east_m=200.0, hdg_deg=90.0), 1000)
     ned.update_estimates(1000, (100.0, 180.0, -20.0))
-    assert ned.offset_target().pos_ned_m == pytest.approx((110.0, 205.0, -20.0), abs=0.02)  # type: ignore[union-attr]
+    ned_target = ned.offset_target()
+    assert ned_target is not None and ned_target.pos_ned_m == pytest.approx((110.0, 205.0, -20.0), abs=0.02)
 
 
 def test_dead_reckoned_from_the_samples_age_with_jitter_correction() -> None:
@@ -246,6 +247,68 @@ def test_yaw_behaviours_as_this_build_computes_them() -> None:
     assert follow_yaw_rad(1, t, (1.0, 0.0, -20.0), 0.3)[0] == pytest.approx(math.atan2(40.0, 30.0 - 100.0))
 
 
+def _shaped_run(f: LeadFollower, seconds: float, lead_at: object, t0_ms: int = 1000) -> None:
+    """Feed samples at 10 Hz and update at 50 Hz for ``seconds`` (``lead_at(t_s) -> LeadPosition``)."""
+    for k in range(int(seconds * 50)):
+        now_ms = t0_ms + k * 20
+        if k % 5 == 0:
+            _take(f, lead_at(now_ms / 1000.0), now_ms)  # type: ignore[operator]
+        f.update_estimates(now_ms, (0.0, 0.0, -20.0))
+
+
+def test_shaped_estimate_converges_on_a_steady_lead() -> None:
+    """ArduPilot's default (all FOLL_ACCEL/JERK > 0): the estimate is shaped, not re-initialised, and
+    settles on the dead-reckoned sample of a lead flying 4 m/s east."""
+    f = LeadFollower(_params(FOLL_ACCEL_H=90.0, FOLL_OFS_Y=0.0, FOLL_OFS_X=-10.0))
+    assert f.shaping
+    _shaped_run(f, 15.0, lambda t: _lead(round(t * 1000), east_m=4.0 * t, vel_e=4.0, hdg_deg=90.0))
+    now_s = (1000 + (15 * 50 - 1) * 20) / 1000.0
+    assert f.estimate_valid
+    assert f.estimate_pos_ned_m[1] == pytest.approx(4.0 * now_s, abs=0.02)
+    assert f.estimate_vel_ned_m_s[1] == pytest.approx(4.0, abs=0.01)
+    assert f.ofs_pos_ned_m[1] == pytest.approx(4.0 * now_s - 10.0, abs=0.02)  # heading east: 10 m behind
+
+
+def test_shaped_heading_adds_this_builds_wrong_offset_velocity() -> None:
+    """A lead turning at 10 °/s in place, slot 50 m to its left: the shaped heading rate ψ̇ ≈ 10 °/s and the
+    offset velocity this build adds is (ofs × ẑ)·|ofs|·ψ̇ — minus |ofs| times the rigid-body ψ̇·(ẑ × ofs):
+    about 436 m/s where the slot really moves at 8.7 m/s."""
+    f = LeadFollower(_params(FOLL_ACCEL_H=90.0))
+    _shaped_run(f, 20.0, lambda t: _lead(round(t * 1000), hdg_deg=(10.0 * t) % 360.0))
+    rate = f.estimate_heading_rate_rad_s
+    assert rate == pytest.approx(math.radians(10.0), rel=0.02)
+    ofs_n, ofs_e = f.ofs_pos_ned_m[0] - f.estimate_pos_ned_m[0], f.ofs_pos_ned_m[1] - f.estimate_pos_ned_m[1]
+    assert math.hypot(ofs_n, ofs_e) == pytest.approx(50.0)
+    rigid = (-ofs_e * rate, ofs_n * rate)
+    added = (
+        f.ofs_vel_ned_m_s[0] - f.estimate_vel_ned_m_s[0],
+        f.ofs_vel_ned_m_s[1] - f.estimate_vel_ned_m_s[1],
+    )
+    assert added == pytest.approx((-50.0 * rigid[0], -50.0 * rigid[1]), rel=1e-6)
+    assert math.hypot(*added) == pytest.approx(50.0 * 50.0 * math.radians(10.0), rel=0.02)
+    unshaped = LeadFollower(_params(FOLL_ACCEL_H=0.0))
+    _shaped_run(unshaped, 20.0, lambda t: _lead(round(t * 1000), hdg_deg=(10.0 * t) % 360.0))
+    assert unshaped.ofs_vel_ned_m_s == (0.0, 0.0, 0.0)  # FOLL_ACCEL_H 0: no heading-rate term at all
+
+
+def test_shaped_vertical_estimate_is_only_integrated_until_the_jump_check_resets_it() -> None:
+    """This build never shapes the estimate's vertical axis: a lead that starts climbing at 1 m/s leaves the
+    estimate at its old height until it is 2.5·1.5² = 5.6 m off, then the estimate is re-initialised."""
+    f = LeadFollower(_params(FOLL_ACCEL_H=90.0))
+    _shaped_run(f, 2.0, lambda t: _lead(round(t * 1000), alt_m=20.0))
+
+    def climbing(t: float) -> LeadPosition:
+        alt = 20.0 + max(0.0, t - 3.0)
+        return LeadPosition(
+            round(t * 1000), 10**7, 10**7, round(alt * 1000), round(alt * 1000), 0, 0, -100, 0
+        )
+
+    _shaped_run(f, 3.0, climbing, t0_ms=3000)  # climbed 3 m by t = 6 s
+    assert f.estimate_pos_ned_m[2] == pytest.approx(-20.0, abs=1e-9)
+    _shaped_run(f, 3.0, climbing, t0_ms=6000)  # 5.6 m reached near t = 8.6 s: re-initialised once
+    assert f.estimate_pos_ned_m[2] == pytest.approx(-(20.0 + 5.98), abs=0.15)
+
+
 # ------------------------------------------------------------------------------------------ the copter
 def _airborne(**params: float) -> SimCopter:
     copter = SimCopter(LAT0, LON0, ALT0, sysid=2, param_overrides={**FOLLOW_PARAMS, **params})
@@ -277,7 +340,6 @@ def test_follow_mode_needs_enable_and_position_and_cannot_arm() -> None:
     assert "Set FOLL_ENABLE = 1" in texts
     copter.set_param("FOLL_ENABLE", 1)
     assert copter.set_mode(CopterMode.FOLLOW) and copter.mode == CopterMode.FOLLOW
-    assert "FOLL_ACCEL_H>0: sim follows unshaped" in texts  # ArduPilot's default shaping is not modelled
     assert not copter.arm(force=True)  # ModeFollow::allows_arming is false
 
 

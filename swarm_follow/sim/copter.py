@@ -76,13 +76,15 @@ FENCE_TYPE           7            bit 0 altitude, bit 1 circle
 FENCE_ACTION         1            on breach: 1 RTL, 2 LAND (0 report only)
 FENCE_ALT_MAX        100 m,       FENCE_RADIUS 300 m, FENCE_MARGIN 2 m
 SIM_SPEEDUP          1            (reported only) speed-up of the simulator
+FOLL_*               AP_Follow's  FOLLOW (mode 23): ENABLE, SYSID, OFS_*, YAW_BEHAVE, DIST_MAX...; see
+                                  :mod:`swarm_follow.sim.follow` (hidden from the list while FOLL_ENABLE 0)
 ===================  ===========  =======================================================================
 
 Readiness: until ``ready_delay_s`` of simulated time have passed the "EKF" is not using GPS: EKF_STATUS
 position flags are clear, GPS has no fix, and arming is refused ("PreArm: Need Position Estimate"). Modes that
-need a position (GUIDED, LOITER, RTL, AUTO, BRAKE, POSHOLD) are refused only for the first second (or until
-ready, if sooner), as measured on SITL. Real SITL (V4.7.0-dev, this machine) took about 40 s from boot to
-EKF-using-GPS; the default here is shorter and configurable.
+need a position (GUIDED, LOITER, RTL, AUTO, BRAKE, POSHOLD, FOLLOW) are refused only for the first second
+(or until ready, if sooner), as measured on SITL. Real SITL (V4.7.0-dev, this machine) took about 40 s from
+boot to EKF-using-GPS; the default here is shorter and configurable.
 
 What is *not* modelled: RC input (STABILIZE/ALT_HOLD fly as with the sticks centred and, in STABILIZE, the
 throttle at minimum), terrain (flat ground at the origin's altitude; terrain frames = relative frames),
@@ -618,8 +620,6 @@ class SimCopter:
             self._rtl_stage = "climb"
             self._rtl_stage_time_s = self.time_s
             self._rtl_entry_down = self.pos[2]
-        elif m == CopterMode.FOLLOW and self.follow.shaping_requested:
-            self._text(SEVERITY_WARNING, "FOLL_ACCEL_H>0: sim follows unshaped")
         elif m == CopterMode.AUTO:
             self._auto_done = False
             self._auto_item_started = False

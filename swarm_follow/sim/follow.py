@@ -24,21 +24,31 @@ Message intake (``handle_msg``, ``should_handle_message``, ``handle_global_posit
   FOLL_ACCEL_NE·(1.5 s)² from the new sample (5.6 m by default), or its velocity more than the jerk-limited
   Δv of 3 s (6.25 m/s); vertical likewise with FOLL_ACCEL_D / FOLL_JERK_D.
 
-Estimate (``update_estimates``) with the kinematic shaping off
--------------------------------------------------------------
-Shaping is on only when all six of FOLL_ACCEL_NE, FOLL_JERK_NE, FOLL_ACCEL_D, FOLL_JERK_D, FOLL_ACCEL_H,
-FOLL_JERK_H are > 0 (``valid_kinematic_params``); the swarm's baseline writes FOLL_ACCEL_H 0. Then, each
-step, with ``dt`` = now − the (corrected) time of the latest sample::
+Estimate (``update_estimates``), once per step, ``dt`` = now − the (corrected) time of the latest sample
+------------------------------------------------------------------------------------------------------
+The sample is dead-reckoned: ``p_r = p_msg + v_msg·dt`` (+ ½·a·dt², a = 0 from GLOBAL_POSITION_INT),
+``ψ_r = hdg + ψ̇·dt`` (ψ̇ = 0). Then, with the kinematic shaping **off** (any of FOLL_ACCEL_NE, FOLL_JERK_NE,
+FOLL_ACCEL_D, FOLL_JERK_D, FOLL_ACCEL_H, FOLL_JERK_H ≤ 0: the swarm's baseline writes FOLL_ACCEL_H 0)::
 
-    p_lead = p_msg + v_msg·dt          (+ ½·a·dt², a = 0 from GLOBAL_POSITION_INT)
-    v_lead = v_msg,  ψ_lead = hdg      (+ ψ̇·dt, ψ̇ = 0)
-    p_target = p_lead + R(ψ_lead)·(FOLL_OFS_X, FOLL_OFS_Y, FOLL_OFS_Z)   (FOLL_OFS_TYPE 1: X fwd, Y right, Z down)
-    p_target = p_lead + (FOLL_OFS_X, _Y, _Z) as north, east, down          (FOLL_OFS_TYPE 0)
+    p_lead = p_r,  v_lead = v_msg,  ψ_lead = ψ_r                      (re-initialised every step)
+    p_target = p_lead + R(ψ_lead)·(FOLL_OFS_X, _Y, _Z)   (FOLL_OFS_TYPE 1: X forward, Y right, Z down)
+    p_target = p_lead + (FOLL_OFS_X, _Y, _Z)             (FOLL_OFS_TYPE 0: north, east, down)
     v_target = v_lead
 
-and the estimate is invalid (FOLLOW holds) when the latest sample is older than 3 s (AP_FOLLOW_TIMEOUT_MS,
-not configurable), when this vehicle has no position, or when FOLL_DIST_MAX > 0 and the *undelayed* lead
-sample is more than FOLL_DIST_MAX from this vehicle (3-D distance, to the lead itself, not to the slot).
+With the shaping **on** (ArduPilot's default, all six > 0) the estimate is a kinematic state of its own:
+each step it is integrated over the time since the last estimate, then its horizontal acceleration is
+shaped towards ``(p_r, v_msg)`` by ``shape_pos_vel_accel_xy`` (FOLL_ACCEL_NE, FOLL_JERK_NE, no speed
+limit); its *vertical* part is only integrated, never shaped (as in this build: it drifts until the
+5.6 m check below re-initialises it); the heading is shaped by ``shape_angle_vel_accel`` (FOLL_ACCEL_H,
+FOLL_JERK_H, in deg/s² and deg/s³) and integrated. With FOLL_OFS_TYPE 1 this build then adds
+``(ofs × ẑ)·|ofs|·ψ̇`` to the target velocity and ``(ofs × ẑ)·|ofs|·ψ̈`` to its acceleration (ofs rotated to
+NED): the rigid-body term would be ``ψ̇·(ẑ × ofs)``, so it has the wrong sign and an extra factor |ofs|
+(fixed upstream after this build); on a 50 m slot a ±2° heading wobble makes it huge.
+
+Either way the estimate is invalid (FOLLOW holds) when the latest sample is older than 3 s
+(AP_FOLLOW_TIMEOUT_MS, not configurable), when this vehicle has no position, or when FOLL_DIST_MAX > 0 and
+the *undelayed* lead sample is more than FOLL_DIST_MAX from this vehicle (3-D distance, to the lead itself,
+not to the slot).
 All-zero offsets are initialised on the first valid estimate to where the vehicle is relative to the lead
 ("Relative follow offset loaded"; FOLL_OFS_TYPE 0: "N-E-D follow offset loaded" and FOLL_OFS_TYPE set to 0)
 and cleared again when FOLLOW is left.
@@ -48,8 +58,9 @@ What mode FOLLOW does with it (``ModeFollow::run``)
 In this build FOLLOW gives the offset point's position *and* velocity to the position controller
 (``input_pos_vel_accel_NE_cm`` / ``_U_cm``, speed and acceleration limits WPNAV_SPEED, WPNAV_ACCEL,
 WPNAV_SPEED_UP/DN, WPNAV_ACCEL_Z, the correction not limiting the total): the same jerk-limited shaper as a
-GUIDED position+velocity target, ``v_in = v_target + sqrt_controller(p_target − p_traj)`` limited to
-WPNAV_SPEED. **FOLL_POS_P is not used by Copter in this build** (it was the gain of the older law
+GUIDED position+velocity target, ``v_in = v_target + sqrt_controller(p_target − p_traj)`` with the
+correction limited to WPNAV_SPEED (and the target acceleration as feed-forward: 0 unless shaping is on).
+**FOLL_POS_P is not used by Copter in this build** (it was the gain of the older law
 ``v = v_lead + FOLL_POS_P·(p_target − p)``; the parameter is still stored and reported). Yaw
 (FOLL_YAW_BEHAVE): 0 keeps the current heading target; 1 "face the lead" computes the angle of
 ``p_lead[m] − pos_target[cm]`` (a units mix-up in this build, reproduced: the vehicle points roughly away
@@ -59,12 +70,6 @@ estimate: velocity 0 (brake to a hover, no position hold target), heading held.
 
 Not modelled (read the source for these)
 ----------------------------------------
-* The **kinematic shaping** of the estimate (FOLL_ACCEL_H and the five other limits all > 0, ArduPilot's
-  default): ``shape_pos_vel_accel_xy`` of the estimate towards the dead-reckoned sample, heading shaped
-  by ``shape_angle_vel_accel``, and the offset velocity/acceleration terms ``(ofs × ẑ)·|ofs|·ψ̇`` /
-  ``·ψ̈`` (wrong sign, |offset|², fixed upstream after this build). Here that configuration falls back to
-  the unshaped estimate above, and :attr:`LeadFollower.shaping_requested` is True so the copter can warn;
-  SITL's behaviour with it is far worse on a 50 m offset (CONTEXT §3: 58 m RMS).
 * FOLLOW_TARGET messages (and the rule that once they are used GLOBAL_POSITION_INT is ignored), the mount
   option (FOLL_OPTIONS bit 0), the ``distance/bearing to target`` reporting (NAV_CONTROLLER_OUTPUT), the
   onboard FOLL log, 32-bit millisecond wrap-around. Geodetic conversion is exact (ECEF) instead of
@@ -177,6 +182,126 @@ def calc_max_velocity_change(accel_max: float, jerk_max: float, timeout_s: float
     return 0.5 * jerk_max * (timeout_s * 0.5) ** 2
 
 
+# ------------------------------------------------------- AP_Math/control.cpp (the parts AP_Follow uses)
+_CORNER_ACCELERATION_RATIO = 1.0 / math.sqrt(2.0)
+
+
+def sqrt_controller(error: float, p: float, second_ord_lim: float, dt_s: float) -> float:
+    """``sqrt_controller``: linear (p·e) near zero, ``sqrt(2·L·(|e| − L/2p²))`` beyond, never past the error
+    in one step."""
+    if second_ord_lim <= 0.0:
+        rate = error * p
+    elif p == 0.0:
+        rate = math.copysign(math.sqrt(2.0 * second_ord_lim * abs(error)), error) if error else 0.0
+    else:
+        linear_dist = second_ord_lim / (p * p)
+        if error > linear_dist:
+            rate = math.sqrt(2.0 * second_ord_lim * (error - linear_dist / 2.0))
+        elif error < -linear_dist:
+            rate = -math.sqrt(2.0 * second_ord_lim * (-error - linear_dist / 2.0))
+        else:
+            rate = error * p
+    if dt_s > 0.0:
+        lim = abs(error) / dt_s
+        rate = max(-lim, min(lim, rate))
+    return rate
+
+
+def _sqrt_controller_2d(err: tuple[float, float], p: float, lim: float, dt_s: float) -> tuple[float, float]:
+    length = math.hypot(err[0], err[1])
+    if length <= 0.0:
+        return 0.0, 0.0
+    c = sqrt_controller(length, p, lim, dt_s) / length
+    return err[0] * c, err[1] * c
+
+
+def _limit_length(v: tuple[float, float], limit: float) -> tuple[float, float]:
+    length = math.hypot(v[0], v[1])
+    if limit > 0.0 and length > limit:
+        return v[0] * limit / length, v[1] * limit / length
+    return v
+
+
+def shape_vel_accel(
+    vel_input: float,
+    accel_input: float,
+    vel: float,
+    accel: float,
+    accel_min: float,
+    accel_max: float,
+    jerk_max: float,
+    dt_s: float,
+) -> float:
+    """``shape_vel_accel`` (no total limit): the new jerk-limited acceleration towards ``vel_input``."""
+    vel_error = vel_input - vel
+    kpa = jerk_max / accel_max if vel_error > 0.0 else jerk_max / -accel_min
+    target = max(accel_min, min(accel_max, sqrt_controller(vel_error, kpa, jerk_max, dt_s))) + accel_input
+    return accel + max(-jerk_max * dt_s, min(jerk_max * dt_s, target - accel))
+
+
+def shape_pos_vel_accel_xy(
+    pos_input: tuple[float, float],
+    vel_input: tuple[float, float],
+    accel_input: tuple[float, float],
+    pos: tuple[float, float],
+    vel: tuple[float, float],
+    accel: tuple[float, float],
+    vel_max: float,
+    accel_max: float,
+    jerk_max: float,
+    dt_s: float,
+) -> tuple[float, float]:
+    """``shape_pos_vel_accel_xy`` then ``shape_vel_accel_xy`` (no total limits): the new acceleration."""
+    corr = _sqrt_controller_2d(
+        (pos_input[0] - pos[0], pos_input[1] - pos[1]), 0.5 * jerk_max / accel_max, 0.5 * accel_max, dt_s
+    )
+    if vel_max > 0.0:
+        corr = _limit_length(corr, vel_max)
+    vin = (corr[0] + vel_input[0], corr[1] + vel_input[1])
+    at = _sqrt_controller_2d((vin[0] - vel[0], vin[1] - vel[1]), jerk_max / accel_max, jerk_max, dt_s)
+    vin_len = math.hypot(vin[0], vin[1])
+    if vin_len == 0.0:
+        at = _limit_length(at, accel_max)
+    else:
+        u = (vin[0] / vin_len, vin[1] / vin_len)
+        a_dir = u[0] * at[0] + u[1] * at[1]
+        cross = (at[0] - u[0] * a_dir, at[1] - u[1] * a_dir)
+        if a_dir * a_dir <= cross[0] ** 2 + cross[1] ** 2:
+            at = _limit_length(at, accel_max)
+        else:
+            cross = _limit_length(cross, _CORNER_ACCELERATION_RATIO * accel_max)
+            a_max_dir = math.sqrt(max(0.0, accel_max**2 - cross[0] ** 2 - cross[1] ** 2))
+            a_dir = max(-a_max_dir, min(a_max_dir, a_dir))
+            at = (cross[0] + u[0] * a_dir, cross[1] + u[1] * a_dir)
+    at = (at[0] + accel_input[0], at[1] + accel_input[1])
+    delta = _limit_length((at[0] - accel[0], at[1] - accel[1]), jerk_max * dt_s)
+    return accel[0] + delta[0], accel[1] + delta[1]
+
+
+def shape_angle_vel_accel(
+    angle_input: float,
+    angle_vel_input: float,
+    angle: float,
+    angle_vel: float,
+    angle_accel: float,
+    accel_max: float,
+    jerk_max: float,
+    dt_s: float,
+) -> float:
+    """``shape_angle_vel_accel`` (no rate limit): the new angular acceleration towards ``angle_input``."""
+    stopping_time_s = abs(angle_vel / accel_max)
+    error = _wrap_pi(angle_input - angle - angle_vel * stopping_time_s) + angle_vel * stopping_time_s
+    vel_target = sqrt_controller(error, 0.5 * jerk_max / accel_max, 0.5 * accel_max, dt_s) + angle_vel_input
+    return shape_vel_accel(vel_target, 0.0, angle_vel, angle_accel, -accel_max, accel_max, jerk_max, dt_s)
+
+
+def _wrap_pi(angle_rad: float) -> float:
+    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
 class LeadFollower:
     """AP_Follow's state for one vehicle (see the module docstring). ``params`` is the vehicle's parameter
     table (read live; FOLL_SYSID and FOLL_OFS_* are written back where AP_Follow sets them)."""
@@ -194,6 +319,10 @@ class LeadFollower:
         self.estimate_vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
         self.estimate_heading_rad = 0.0
         self.estimate_heading_rate_rad_s = 0.0
+        self.estimate_acc_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)
+        self.estimate_heading_acc_rad_s2 = 0.0
+        self.last_estimation_update_ms = 0
+        self.ofs_acc_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)
         self.ofs_pos_ned_m: Vec3 = (0.0, 0.0, 0.0)
         self.ofs_vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
         self.automatic_sysid = False
@@ -218,8 +347,8 @@ class LeadFollower:
         return p["FOLL_OFS_X"], p["FOLL_OFS_Y"], p["FOLL_OFS_Z"]
 
     @property
-    def shaping_requested(self) -> bool:
-        """``valid_kinematic_params``: ArduPilot would shape the estimate (not modelled here)."""
+    def shaping(self) -> bool:
+        """``valid_kinematic_params``: the estimate is shaped (all six FOLL_ACCEL/JERK limits > 0)."""
         p = self.params
         names = (
             "FOLL_ACCEL_NE",
@@ -239,8 +368,9 @@ class LeadFollower:
 
     # ------------------------------------------------------------------ message intake
 
-    def handle_message(self, sender_sysid: int, own_sysid: int, now_ms: int, lead: LeadPosition | None,
-                       to_ned: LeadToNed) -> bool:  # fmt: skip
+    def handle_message(
+        self, sender_sysid: int, own_sysid: int, now_ms: int, lead: LeadPosition | None, to_ned: LeadToNed
+    ) -> bool:
         """``AP_Follow::handle_msg`` for one received message (``lead`` = its GLOBAL_POSITION_INT fields,
         None for any other message type). Returns True when the sample was taken."""
         if self.last_location_update_ms == 0 or now_ms - self.last_location_update_ms > SYSID_TIMEOUT_MS:
@@ -261,8 +391,9 @@ class LeadFollower:
             self.estimate_valid = False
         return True
 
-    def _take_global_position_int(self, sender_sysid: int, now_ms: int, lead: LeadPosition,
-                                  to_ned: LeadToNed) -> bool:  # fmt: skip
+    def _take_global_position_int(
+        self, sender_sysid: int, now_ms: int, lead: LeadPosition, to_ned: LeadToNed
+    ) -> bool:
         if lead.lat_e7 == 0 and lead.lon_e7 == 0:
             return False
         relative = int(self.params["FOLL_ALT_TYPE"]) == ALT_TYPE_RELATIVE
@@ -306,36 +437,101 @@ class LeadFollower:
     # ------------------------------------------------------------------ estimate
 
     def update_estimates(self, now_ms: int, own_pos_ned_m: Vec3 | None) -> None:
-        """``AP_Follow::update_estimates`` without the kinematic shaping (see the module docstring)."""
+        """``AP_Follow::update_estimates`` (see the module docstring), once per step."""
         if not self.have_target(now_ms):
             self.estimate_valid = False
             return
         if self.sysid != self.sysid_used:
             self.sysid_used = self.sysid
             self.estimate_valid = False
+        p = self.params
         dt_s = (now_ms - self.last_location_update_ms) * 0.001
         tp, tv = self.target_pos_ned_m, self.target_vel_ned_m_s
-        self.estimate_pos_ned_m = (tp[0] + tv[0] * dt_s, tp[1] + tv[1] * dt_s, tp[2] + tv[2] * dt_s)
-        self.estimate_vel_ned_m_s = tv
+        reckoned = (tp[0] + tv[0] * dt_s, tp[1] + tv[1] * dt_s, tp[2] + tv[2] * dt_s)  # + ½·a·dt², a = 0
         heading_rate_rad_s = math.radians(self.target_heading_rate_deg_s)
-        self.estimate_heading_rad = math.radians(self.target_heading_deg) + heading_rate_rad_s * dt_s
-        self.estimate_heading_rate_rad_s = heading_rate_rad_s
-        self.estimate_valid = True
+        reckoned_heading_rad = math.radians(self.target_heading_deg) + heading_rate_rad_s * dt_s
+        e_dt_s = (now_ms - self.last_estimation_update_ms) * 0.001
+        shaping = self.shaping
+        if self.estimate_valid and shaping:
+            self._shape_estimate(reckoned, reckoned_heading_rad, heading_rate_rad_s, e_dt_s)
+        else:
+            self.estimate_pos_ned_m = reckoned
+            self.estimate_vel_ned_m_s = tv
+            self.estimate_acc_ned_m_s2 = (0.0, 0.0, 0.0)
+            self.estimate_heading_rad = reckoned_heading_rad
+            self.estimate_heading_rate_rad_s = heading_rate_rad_s  # (the heading acceleration is kept)
+            self.estimate_valid = True
         ox, oy, oz = self.offset_m
-        if (
-            not (ox == 0.0 and oy == 0.0 and oz == 0.0)
-            and int(self.params["FOLL_OFS_TYPE"]) != OFFSET_TYPE_NED
-        ):
+        ep, ev, ea = self.estimate_pos_ned_m, self.estimate_vel_ned_m_s, self.estimate_acc_ned_m_s2
+        ofs_vel, ofs_acc = ev, ea
+        if not (ox == 0.0 and oy == 0.0 and oz == 0.0) and int(p["FOLL_OFS_TYPE"]) != OFFSET_TYPE_NED:
             ox, oy = rotate_ne(ox, oy, self.estimate_heading_rad)
-        ep = self.estimate_pos_ned_m
+            if shaping:
+                # this build: (ofs × ẑ)·|ofs|·ψ̇ = (e, −n)·|ofs|·ψ̇; the rigid-body term is ψ̇·(−e, n)
+                scale = math.sqrt(ox * ox + oy * oy + oz * oz)
+                rate, accel = self.estimate_heading_rate_rad_s, self.estimate_heading_acc_rad_s2
+                ofs_vel = (ev[0] + oy * scale * rate, ev[1] - ox * scale * rate, ev[2])
+                ofs_acc = (ea[0] + oy * scale * accel, ea[1] - ox * scale * accel, ea[2])
         self.ofs_pos_ned_m = (ep[0] + ox, ep[1] + oy, ep[2] + oz)
-        self.ofs_vel_ned_m_s = self.estimate_vel_ned_m_s
+        self.ofs_vel_ned_m_s = ofs_vel
+        self.ofs_acc_ned_m_s2 = ofs_acc
+        self.last_estimation_update_ms = now_ms
         if own_pos_ned_m is None:
             self.estimate_valid = False
             return
-        dist_max_m = self.params["FOLL_DIST_MAX"]
+        dist_max_m = p["FOLL_DIST_MAX"]
         if dist_max_m > 0.0 and math.dist(tp, own_pos_ned_m) > dist_max_m:
             self.estimate_valid = False
+
+    def _shape_estimate(
+        self, reckoned: Vec3, reckoned_heading_rad: float, heading_rate_rad_s: float, e_dt_s: float
+    ) -> None:
+        """The shaped branch: integrate the estimate over ``e_dt_s``, then shape it (horizontal only; the
+        vertical estimate is only integrated, as in this build) towards the dead-reckoned sample."""
+        p = self.params
+        (pn, pe, pd), (vn, ve, vd), (an, ae, ad) = (
+            self.estimate_pos_ned_m,
+            self.estimate_vel_ned_m_s,
+            self.estimate_acc_ned_m_s2,
+        )
+        half_dt2 = 0.5 * e_dt_s * e_dt_s
+        pn, pe, pd = (
+            pn + vn * e_dt_s + an * half_dt2,
+            pe + ve * e_dt_s + ae * half_dt2,
+            pd + vd * e_dt_s + ad * half_dt2,
+        )
+        vn, ve, vd = vn + an * e_dt_s, ve + ae * e_dt_s, vd + ad * e_dt_s
+        tv = self.target_vel_ned_m_s
+        an, ae = shape_pos_vel_accel_xy(
+            (reckoned[0], reckoned[1]),
+            (tv[0], tv[1]),
+            (0.0, 0.0),
+            (pn, pe),
+            (vn, ve),
+            (an, ae),
+            0.0,
+            p["FOLL_ACCEL_NE"],
+            p["FOLL_JERK_NE"],
+            e_dt_s,
+        )
+        self.estimate_pos_ned_m = (pn, pe, pd)
+        self.estimate_vel_ned_m_s = (vn, ve, vd)
+        self.estimate_acc_ned_m_s2 = (an, ae, ad)
+        heading, rate = self.estimate_heading_rad, self.estimate_heading_rate_rad_s
+        accel = shape_angle_vel_accel(
+            reckoned_heading_rad,
+            heading_rate_rad_s,
+            heading,
+            rate,
+            self.estimate_heading_acc_rad_s2,
+            math.radians(p["FOLL_ACCEL_H"]),
+            math.radians(p["FOLL_JERK_H"]),
+            e_dt_s,
+        )
+        heading += rate * e_dt_s + accel * half_dt2
+        self.estimate_heading_rad = _wrap_pi(heading)
+        self.estimate_heading_rate_rad_s = rate + accel * e_dt_s
+        self.estimate_heading_acc_rad_s2 = accel
 
     def offset_target(self) -> FollowTarget | None:
         """The offset point's position/velocity/acceleration and the lead's heading, or None (hold)."""
@@ -344,7 +540,7 @@ class LeadFollower:
         return FollowTarget(
             self.ofs_pos_ned_m,
             self.ofs_vel_ned_m_s,
-            (0.0, 0.0, 0.0),
+            self.ofs_acc_ned_m_s2,
             self.estimate_pos_ned_m,
             self.estimate_heading_rad,
             self.estimate_heading_rate_rad_s,
