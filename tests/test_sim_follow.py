@@ -413,6 +413,30 @@ def test_catching_up_is_limited_to_wpnav_speed() -> None:
     assert copter.pos[0] == pytest.approx(lead_ned[0] - 10.0, abs=0.1)
 
 
+def test_foll_pos_p_is_unused_the_approach_is_the_shaped_position_law() -> None:
+    """This build's FOLLOW feeds position + velocity to the position controller: FOLL_POS_P changes nothing,
+    and a slot 50 m away is reached in about 9 s (the old law v = FOLL_POS_P·error would still be 2.5 m away
+    after 30 s). Measured on SITL with a stationary lead 60 m north, slot 10 m south of it (NED offsets):
+    peak 8.41 / 8.42 m/s and within 1 m after 9.2 / 9.15 s for FOLL_POS_P 0.1 / 1.0; embedded: peak 8.9 m/s,
+    8.5 s."""
+    tracks = []
+    for pos_p in (0.1, 1.0):
+        copter = _airborne(FOLL_OFS_TYPE=0, FOLL_OFS_X=-10.0, FOLL_OFS_Y=0.0, FOLL_POS_P=pos_p)
+        lead_ned = (copter.pos[0] + 60.0, copter.pos[1], copter.pos[2])
+        assert copter.set_mode(CopterMode.FOLLOW)
+        track = []
+        t0 = copter.time_s
+        while copter.time_s < t0 + 20.0:
+            copter.handle_lead_message(1, _lead_message(copter, copter.time_s, lead_ned, (0.0, 0.0), 0.0))
+            copter.step(0.02)
+            track.append((copter.time_s - t0, copter.pos[0] - (lead_ned[0] - 10.0), copter.vel[0]))
+        tracks.append(track)
+    assert tracks[0] == tracks[1]
+    reached_s = next(t for t, err, _v in tracks[0] if abs(err) < 1.0)
+    assert 7.0 < reached_s < 10.5
+    assert 8.0 < max(v for _t, _e, v in tracks[0]) < 10.0
+
+
 def test_beyond_dist_max_the_copter_does_not_move() -> None:
     copter = _airborne(FOLL_DIST_MAX=40.0)
     lead_ned = (copter.pos[0], copter.pos[1] + 50.0, copter.pos[2])  # 50 m away, slot right here
