@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from swarm_follow.mavlink.connection import memory_pipe
 from swarm_follow.sim.copter import DEFAULT_PARAMS, CopterMode, ParamType, SimCopter, StatusText
 from swarm_follow.sim.endpoint import MavlinkEndpoint
+from swarm_follow.sim.endpoint import _lead_position as _lead_position_of
 from swarm_follow.sim.follow import (
     TIMEOUT_MS,
     JitterCorrection,
@@ -483,6 +484,13 @@ def test_endpoint_passes_positions_from_other_systems_and_hides_disabled_params(
     assert copter.follow.target_pos_ned_m == pytest.approx((10.0, 0.0, -20.0), abs=0.02)
     assert copter.follow.target_heading_deg == 90.0
     endpoint.handle_bytes(b"\xfd\x09garbage" + encoded(1, gpi)[:-3])  # junk never raises
+    for lat, lon in ((2**31 - 1, 2**31 - 1), (-(2**31), 5), (900_000_000, 1_800_000_000)):
+        wild = mavlink.MAVLink_global_position_int_message(
+            2**32 - 1, lat, lon, -(2**31), 2**31 - 1, 32767, -32768, 0, 0
+        )
+        assert copter.handle_lead_message(1, _lead_position_of(wild)) is (lat == 900_000_000)
+        copter.step(0.02)  # a far or refused lead never raises; FOLLOW would hold (DIST_MAX)
+        assert copter.follow.offset_target() is None
     client.close()
 
 

@@ -1005,6 +1005,8 @@ class SimCopter:
     ) -> tuple[float, float, float] | None:
         if not self.ready:  # no EKF origin yet: Location::get_vector_from_origin_NEU fails
             return None
+        if not (abs(lat_deg) <= 90.0 and abs(lon_deg) <= 180.0):
+            return None  # ArduPilot would compute a meaningless far point (then DIST_MAX); refused here
         north, east, _ = self.frame.to_ned(lat_deg, lon_deg, self.origin_alt_m)
         down = self.home_ned_m[2] - alt_m if relative else self.origin_alt_m - alt_m
         return north, east, down
