@@ -601,11 +601,11 @@ class SimCopter:
             self._text(SEVERITY_WARNING, "Set FOLL_ENABLE = 1")
             self._text(SEVERITY_WARNING, "Mode change to FOLLOW failed: init failed")
             return False
-        if self.mode == CopterMode.FOLLOW:  # ModeFollow::exit
-            self.follow.clear_offsets_if_required()
         if new == CopterMode.AUTO and self.armed and self.landed and not self._mission_starts_with_takeoff():
             self._text(SEVERITY_WARNING, "Auto: Missing Takeoff Cmd")
             return False
+        if self.mode == CopterMode.FOLLOW:  # ModeFollow::exit
+            self.follow.clear_offsets_if_required()
         self.mode = new
         self._enter_mode()
         return True

@@ -144,6 +144,7 @@ _GUIDED_LIKE_BASE = {
     CopterMode.RTL,
     CopterMode.POSHOLD,
     CopterMode.BRAKE,
+    CopterMode.FOLLOW,  # the position controller runs (GCS_MAVLINK_Copter::base_mode)
 }
 
 
