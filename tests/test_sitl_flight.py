@@ -5,7 +5,9 @@ master's left on the 26 s test flight below: ramp to 5 m/s north in 3 s, 15 s cr
 ``swarm-follow run --backend ardupilot`` with ffpid: RMS 2.0 m, max 3.8 m; ArduPilot FOLLOW
 (FOLL_ACCEL_H 0): RMS 0.5 m, max 1.2 m. The asserted bounds leave about 1.7× for a loaded host.
 
-The velocity-step test runs on both backends (``backend`` fixture) and pins the loop model of each.
+The velocity-step test and the FOLLOW baseline run on both backends (``backend`` fixture): the first pins
+the loop model of each, the second flies ArduPilot's FOLLOW on SITL and on the embedded simulator's model of
+it (``swarm_follow.sim.follow``; embedded RMS 0.43–0.46 m, max 1.05–1.14 m on the test flight).
 """
 
 from __future__ import annotations
