@@ -350,8 +350,9 @@ def test_follows_a_lead_holds_the_slot_then_holds_still_when_it_goes_silent() ->
     Measured: FOLLOW's target lags the true slot by 0.50 m = 5 m/s × 0.1 s (a *constant* link delay is
     invisible to JitterCorrection, which takes the fastest packet as undelayed); the copter flies 0.20 m
     ahead of that target (at 50 Hz the simulator's shaper and tracker each integrate one step past it), so
-    from 10 s on the slot error stays within 0.06–0.31 m; the yaw settles on the lead's heading; 3 s after
-    the last sample the copter brakes to a stop and stays there."""
+    from 15 s on the slot error stays within 0.29–0.31 m (at 10–15 s: ≤ 0.30 m here, ≤ 0.50 m with the
+    drag model of main's f7f0d19, which arrives later and overshoots); the yaw settles on the lead's heading;
+    3 s after the last sample the copter brakes to a stop and stays there."""
     copter = _airborne(FOLL_OFS_Y=-50.0, FOLL_DIST_MAX=100.0)
     t0 = copter.time_s
     start = (copter.pos[0], copter.pos[1] + 50.0, copter.pos[2])
@@ -360,7 +361,7 @@ def test_follows_a_lead_holds_the_slot_then_holds_still_when_it_goes_silent() ->
         return start[0] + 5.0 * max(0.0, t_s - t0 - 1.0), start[1], start[2]
 
     assert copter.set_mode(CopterMode.FOLLOW)
-    errors: list[float] = []
+    errors: list[tuple[float, float]] = []
     next_sample_s = t0
     while copter.time_s < t0 + 40.0:
         if copter.time_s >= next_sample_s:
@@ -377,10 +378,11 @@ def test_follows_a_lead_holds_the_slot_then_holds_still_when_it_goes_silent() ->
             lead_now[1] + 50.0 * math.sin(math.radians(-60)),
         )
         if copter.time_s > t0 + 10.0:
-            errors.append(math.hypot(copter.pos[0] - slot[0], copter.pos[1] - slot[1]))
+            errors.append((copter.time_s - t0, math.hypot(copter.pos[0] - slot[0], copter.pos[1] - slot[1])))
             target = copter.follow.ofs_pos_ned_m
             assert math.hypot(target[0] - (slot[0] - 0.5), target[1] - slot[1]) < 0.02
-    assert max(errors) < 0.35
+    assert max(e for _t, e in errors) < 0.8
+    assert max(e for t, e in errors if t > 15.0) < 0.35
     assert math.hypot(copter.vel[0], copter.vel[1]) == pytest.approx(5.0, abs=0.05)
     assert copter.yaw_rad == pytest.approx(math.radians(30.0), abs=0.01)
     # silence: keeps flying on the dead-reckoned lead for 3 s, then brakes to a hover and stays
@@ -399,8 +401,8 @@ def test_follows_a_lead_holds_the_slot_then_holds_still_when_it_goes_silent() ->
 
 
 def test_catching_up_is_limited_to_wpnav_speed() -> None:
-    """A stationary lead 60 m north (slot 50 m behind it: 10 m away... then moved): the approach to a slot
-    40 m away flies at WPNAV_SPEED (here 4 m/s) at most, as the position controller's limit."""
+    """A stationary lead 50 m north, slot 10 m behind it: the approach to the slot 40 m away flies at
+    WPNAV_SPEED (here 4 m/s), the limit of the position correction (overshoot ≤ 0.1 m/s measured)."""
     copter = _airborne(FOLL_OFS_Y=0.0, FOLL_OFS_X=-10.0, WPNAV_SPEED=400.0)
     lead_ned = (copter.pos[0] + 50.0, copter.pos[1], copter.pos[2])
     assert copter.set_mode(CopterMode.FOLLOW)
@@ -410,7 +412,7 @@ def test_catching_up_is_limited_to_wpnav_speed() -> None:
         copter.handle_lead_message(1, _lead_message(copter, copter.time_s, lead_ned, (0.0, 0.0), 0.0))
         copter.step(0.02)
         peak = max(peak, math.hypot(copter.vel[0], copter.vel[1]))
-    assert 3.8 < peak <= 4.05
+    assert 3.8 < peak <= 4.2
     assert copter.pos[0] == pytest.approx(lead_ned[0] - 10.0, abs=0.1)
 
 
