@@ -500,7 +500,8 @@ def test_endpoint_passes_positions_from_other_systems_and_hides_disabled_params(
 def test_virtual_run_with_ardupilot_follow_on_the_embedded_simulator(tmp_path: Path) -> None:
     """``run --virtual --controller ardupilot-follow``: the node configures FOLL_*, relays the master and
     switches to FOLLOW; the embedded copter flies it. 26 s test flight (5 m/s north), 1 follower 50 m to
-    the left. Measured: RMS 0.42 m, p95 0.98 m, max 1.05 m (SITL: 0.5 / 1.1 / 1.2 m); bounds ~2×."""
+    the left. Measured: RMS 0.43 m, p95 0.96 m, max 1.03 m; 0.59 / 1.25 / 1.42 m with main's drag model
+    (f7f0d19); SITL: 0.53 / 1.13 / 1.27 m. Bounds ~1.5–2×."""
     from swarm_follow.runner import RunSettings, fly_virtual
     from tests.test_sitl_flight import SHORT_MISSION
 

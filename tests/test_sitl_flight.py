@@ -7,7 +7,7 @@ master's left on the 26 s test flight below: ramp to 5 m/s north in 3 s, 15 s cr
 
 The velocity-step test and the FOLLOW baseline run on both backends (``backend`` fixture): the first pins
 the loop model of each, the second flies ArduPilot's FOLLOW on SITL and on the embedded simulator's model of
-it (``swarm_follow.sim.follow``; embedded RMS 0.43–0.46 m, max 1.05–1.14 m on the test flight).
+it (``swarm_follow.sim.follow``).
 """
 
 from __future__ import annotations
@@ -243,8 +243,9 @@ async def test_ardupilot_follow_baseline(
     """ArduPilot's FOLLOW mode holds the slot from the relayed master position (sender sysid = FOLL_SYSID),
     on SITL and on the embedded simulator's FOLLOW model (same node, same relay, same flight).
 
-    Measured on the 26 s test flight, speedup 5: SITL RMS 0.5 m, max 1.2 m; embedded RMS 0.4 m, max 1.0 m
-    (bounds: SITL 2.0 / 4.0 m, as before; embedded 1.0 / 2.0 m, about 2× for a loaded host)."""
+    Measured on the 26 s test flight, speedup 5: SITL RMS 0.53 m, max 1.27 m; embedded RMS 0.43–0.46 m,
+    max 1.05–1.14 m (0.59 / 1.42 m in virtual time with main's drag model, f7f0d19). Bounds: SITL 2.0 / 4.0 m
+    as before; embedded 1.0 / 2.0 m."""
     from swarm_follow.sitl.flight import fly_swarm
 
     speedup = 5.0
