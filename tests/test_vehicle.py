@@ -334,3 +334,37 @@ async def test_sitl_heartbeat_and_params(tmp_path: Any) -> None:
     finally:
         proc.terminate()
         await proc.wait()
+
+
+async def test_position_is_none_while_the_vehicle_reports_lat_lon_zero() -> None:
+    """ArduPilot (SITL for its first seconds) sends GLOBAL_POSITION_INT with lat = lon = 0 before it has a
+    position: that is no position, not a fix at 0°N 0°E (the run logs used to plot a 4,000 km track)."""
+    from swarm_follow.mavlink.connection import memory_pipe
+
+    ours, theirs = memory_pipe()
+    autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def send(msg: Any) -> None:
+        theirs.write(msg.pack(autopilot))
+
+    def global_position(lat_e7: int, lon_e7: int, boot_ms: int) -> Any:
+        return mavlink.MAVLink_global_position_int_message(boot_ms, lat_e7, lon_e7, 12000, 0, 0, 0, 0, 9000)
+
+    heartbeat = mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3)
+    send(heartbeat)
+    async with Vehicle.connect(ours, stream_rate_hz=None) as vehicle:
+        received = vehicle.positions()
+        next_position = asyncio.ensure_future(anext(received))
+        await asyncio.sleep(0.05)  # subscribed
+        send(global_position(0, 0, 1000))
+        await asyncio.sleep(0.05)
+        assert vehicle.position is None and not next_position.done()
+        send(global_position(394825000, -3465000, 1100))
+        first = await asyncio.wait_for(next_position, 1.0)
+        assert first.time_boot_ms == 1100  # the lat = lon = 0 sample was skipped
+        assert vehicle.position is not None
+        assert vehicle.position.lat_deg == pytest.approx(39.4825)
+        send(global_position(0, 0, 1200))
+        await asyncio.sleep(0.05)
+        assert vehicle.position is None
+        await received.aclose()

@@ -202,6 +202,11 @@ def horizontal_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon
     return math.hypot(north_m, east_m)
 
 
+def _has_fix(msg: Any) -> bool:
+    """A GLOBAL_POSITION_INT carries a position (ArduPilot's "none yet" is lat = lon = 0, as AP_Follow reads it)."""
+    return not (msg.lat == 0 and msg.lon == 0)
+
+
 @dataclass(frozen=True)
 class Position:
     """The vehicle's fused position and velocity (GLOBAL_POSITION_INT)."""
@@ -377,9 +382,12 @@ class Vehicle:
 
     @property
     def position(self) -> Position | None:
-        """The latest GLOBAL_POSITION_INT as a :class:`Position`."""
+        """The latest GLOBAL_POSITION_INT as a :class:`Position`; None before the first one, and while the
+        vehicle has no position yet (ArduPilot sends lat = lon = 0 then: SITL does for its first seconds)."""
         got = self.link.last_received("GLOBAL_POSITION_INT")
-        return Position.from_message(got.msg, got.received_s) if got is not None else None
+        if got is None or not _has_fix(got.msg):
+            return None
+        return Position.from_message(got.msg, got.received_s)
 
     @property
     def home(self) -> Home | None:
@@ -448,9 +456,11 @@ class Vehicle:
 
     # ------------------------------------------------------------------------------------- telemetry
     async def positions(self) -> AsyncGenerator[Position, None]:
-        """Every further GLOBAL_POSITION_INT as a :class:`Position` (raises :class:`LinkClosed` at the end)."""
+        """Every further GLOBAL_POSITION_INT with a position as a :class:`Position` (raises
+        :class:`LinkClosed` at the end)."""
         async for msg in self.link.messages("GLOBAL_POSITION_INT"):
-            yield Position.from_message(msg, self._now_s())
+            if _has_fix(msg):
+                yield Position.from_message(msg, self._now_s())
 
     async def wait_heartbeat(self, timeout_s: float = 10.0) -> Any:
         """Wait for a vehicle HEARTBEAT (the first one fixes the target); returns the latest HEARTBEAT."""
