@@ -119,6 +119,8 @@ import numpy as np
 
 from swarm_follow.geo import LocalFrame
 from swarm_follow.sim import follow as ap_follow
+from swarm_follow.sim.control import sqrt_controller
+from swarm_follow.sim.control import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim.scurve import StraightSCurve
 
 GRAVITY_M_S2 = 9.80665
@@ -346,34 +348,6 @@ def wrap_pi(angle_rad: float) -> float:
     if a <= 0.0:
         a += 2.0 * math.pi
     return a - math.pi
-
-
-def sqrt_controller(error: float, p: float, second_ord_lim: float, dt_s: float) -> float:
-    """ArduPilot's ``sqrt_controller``: linear near zero, square-root (constant-deceleration) beyond."""
-    if second_ord_lim <= 0.0:
-        rate = error * p
-    elif p == 0.0:
-        rate = math.copysign(math.sqrt(2.0 * second_ord_lim * abs(error)), error)
-    else:
-        linear_dist = second_ord_lim / (p * p)
-        if error > linear_dist:
-            rate = math.sqrt(2.0 * second_ord_lim * (error - linear_dist / 2.0))
-        elif error < -linear_dist:
-            rate = -math.sqrt(2.0 * second_ord_lim * (-error - linear_dist / 2.0))
-        else:
-            rate = error * p
-    if dt_s > 0.0:
-        lim = abs(error) / dt_s
-        rate = max(-lim, min(lim, rate))
-    return rate
-
-
-def _sqrt_controller_2d(err_n: float, err_e: float, p: float, lim: float, dt_s: float) -> tuple[float, float]:
-    length = math.hypot(err_n, err_e)
-    if length <= 0.0:
-        return 0.0, 0.0
-    c = sqrt_controller(length, p, lim, dt_s) / length
-    return err_n * c, err_e * c
 
 
 def _limit_2d(n: float, e: float, limit: float) -> tuple[float, float]:

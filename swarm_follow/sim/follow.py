@@ -82,6 +82,8 @@ import math
 from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass
 
+from swarm_follow.sim.control import sqrt_controller, sqrt_controller_2d
+
 TIMEOUT_MS = 3000
 """AP_FOLLOW_TIMEOUT_MS: a lead sample older than this invalidates the estimate (FOLLOW holds)."""
 SYSID_TIMEOUT_MS = 10000
@@ -186,33 +188,8 @@ def calc_max_velocity_change(accel_max: float, jerk_max: float, timeout_s: float
 _CORNER_ACCELERATION_RATIO = 1.0 / math.sqrt(2.0)
 
 
-def sqrt_controller(error: float, p: float, second_ord_lim: float, dt_s: float) -> float:
-    """``sqrt_controller``: linear (p·e) near zero, ``sqrt(2·L·(|e| − L/2p²))`` beyond, never past the error
-    in one step."""
-    if second_ord_lim <= 0.0:
-        rate = error * p
-    elif p == 0.0:
-        rate = math.copysign(math.sqrt(2.0 * second_ord_lim * abs(error)), error) if error else 0.0
-    else:
-        linear_dist = second_ord_lim / (p * p)
-        if error > linear_dist:
-            rate = math.sqrt(2.0 * second_ord_lim * (error - linear_dist / 2.0))
-        elif error < -linear_dist:
-            rate = -math.sqrt(2.0 * second_ord_lim * (-error - linear_dist / 2.0))
-        else:
-            rate = error * p
-    if dt_s > 0.0:
-        lim = abs(error) / dt_s
-        rate = max(-lim, min(lim, rate))
-    return rate
-
-
 def _sqrt_controller_2d(err: tuple[float, float], p: float, lim: float, dt_s: float) -> tuple[float, float]:
-    length = math.hypot(err[0], err[1])
-    if length <= 0.0:
-        return 0.0, 0.0
-    c = sqrt_controller(length, p, lim, dt_s) / length
-    return err[0] * c, err[1] * c
+    return sqrt_controller_2d(err[0], err[1], p, lim, dt_s)
 
 
 def _limit_length(v: tuple[float, float], limit: float) -> tuple[float, float]:
