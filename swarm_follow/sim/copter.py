@@ -124,6 +124,16 @@ from swarm_follow.sim.control import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim.scurve import StraightSCurve
 
 GRAVITY_M_S2 = 9.80665
+_ModeTargets = tuple[
+    tuple[float, float, float] | None,
+    tuple[float, float, float],
+    tuple[float, float, float],
+    float,
+    float,
+    float,
+]
+"""What a mode asks of the shaper: (position input or None, velocity input, accel input, horizontal speed,
+climb and descent limits)."""
 DRAG_MOMENTUM_PER_S = 0.241
 """Linear (rotor momentum) drag, m/s² per m/s of airspeed: SITL's default multicopter frame at hover."""
 DRAG_QUADRATIC_PER_M = 0.0336
@@ -899,16 +909,7 @@ class SimCopter:
             return self.speed_override_m_s
         return self._p("WPNAV_SPEED") / 100.0
 
-    def _mode_targets(
-        self, dt_s: float
-    ) -> tuple[
-        tuple[float, float, float] | None,
-        tuple[float, float, float],
-        tuple[float, float, float],
-        float,
-        float,
-        float,
-    ]:
+    def _mode_targets(self, dt_s: float) -> _ModeTargets:
         """(position input or None, velocity input, accel input, horizontal speed, climb, descent limits)."""
         zero = (0.0, 0.0, 0.0)
         params = self.params
@@ -968,14 +969,7 @@ class SimCopter:
 
     def _follow_targets(
         self,
-    ) -> tuple[
-        tuple[float, float, float] | None,
-        tuple[float, float, float],
-        tuple[float, float, float],
-        float,
-        float,
-        float,
-    ]:
+    ) -> _ModeTargets:
         """``ModeFollow::run`` (see :mod:`swarm_follow.sim.follow`): the offset point's position and velocity
         into the shaper at WPNAV speeds, yaw per FOLL_YAW_BEHAVE; no valid estimate → velocity 0, yaw held."""
         params = self.params
@@ -1038,31 +1032,13 @@ class SimCopter:
         )
         return max(slow_m_s, min(max(fast_m_s, slow_m_s), rate))
 
-    def _land_targets(
-        self, speed_h: float, north_east: tuple[float, float] | None = None
-    ) -> tuple[
-        tuple[float, float, float] | None,
-        tuple[float, float, float],
-        tuple[float, float, float],
-        float,
-        float,
-        float,
-    ]:
+    def _land_targets(self, speed_h: float, north_east: tuple[float, float] | None = None) -> _ModeTargets:
         n, e = north_east if north_east is not None else (self._hold_pos[0], self._hold_pos[1])
         rate = self._land_descent_rate_m_s()
         # horizontal position hold; vertical velocity input (position input far below the vehicle)
         return (n, e, self.pos[2] + 1000.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), speed_h, 1.0, rate
 
-    def _rtl_targets(
-        self, speed_h: float, speed_up: float, speed_dn: float
-    ) -> tuple[
-        tuple[float, float, float] | None,
-        tuple[float, float, float],
-        tuple[float, float, float],
-        float,
-        float,
-        float,
-    ]:
+    def _rtl_targets(self, speed_h: float, speed_up: float, speed_dn: float) -> _ModeTargets:
         zero = (0.0, 0.0, 0.0)
         rtl_speed = self._p("RTL_SPEED") / 100.0
         speed = rtl_speed if rtl_speed > 0 else speed_h
@@ -1113,16 +1089,7 @@ class SimCopter:
             (un * acc_m_s2, ue * acc_m_s2, 0.0),
         )
 
-    def _auto_targets(
-        self, speed_h: float, speed_up: float, speed_dn: float
-    ) -> tuple[
-        tuple[float, float, float] | None,
-        tuple[float, float, float],
-        tuple[float, float, float],
-        float,
-        float,
-        float,
-    ]:
+    def _auto_targets(self, speed_h: float, speed_up: float, speed_dn: float) -> _ModeTargets:
         zero = (0.0, 0.0, 0.0)
         hold = (tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn)
         for _ in range(len(self.mission) + 1):  # skip DO and unsupported items within one step
@@ -1162,16 +1129,7 @@ class SimCopter:
             return
         self._set_mission_current(nxt)
 
-    def _auto_nav(
-        self, item: MissionItem, speed_h: float, speed_up: float, speed_dn: float
-    ) -> tuple[
-        tuple[float, float, float] | None,
-        tuple[float, float, float],
-        tuple[float, float, float],
-        float,
-        float,
-        float,
-    ]:
+    def _auto_nav(self, item: MissionItem, speed_h: float, speed_up: float, speed_dn: float) -> _ModeTargets:
         zero = (0.0, 0.0, 0.0)
         if not self._auto_item_started:
             self._auto_item_started = True
