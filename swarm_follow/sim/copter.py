@@ -118,9 +118,9 @@ from typing import Any
 import numpy as np
 
 from swarm_follow.geo import LocalFrame
+from swarm_follow.shaping import sqrt_controller
+from swarm_follow.shaping import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim import follow as ap_follow
-from swarm_follow.sim.control import sqrt_controller
-from swarm_follow.sim.control import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim.scurve import StraightSCurve
 
 GRAVITY_M_S2 = 9.80665

@@ -1,4 +1,5 @@
-"""ArduPilot's shaping primitives (``AP_Math/control.cpp``) shared by the copter model and its FOLLOW mode.
+"""ArduPilot's shaping primitives (``AP_Math/control.cpp``): the simulator's copter model and FOLLOW mode, and
+the formation frame's turn governor.
 
 ``sqrt_controller(e, p, L)`` is linear (``p·e``) for ``|e| ≤ L/p²`` and ``sqrt(2L(|e| − L/2p²))`` beyond: a
 proportional approach that becomes a constant-deceleration one far from the target, and never steps past
