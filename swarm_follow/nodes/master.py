@@ -25,8 +25,9 @@ from dataclasses import dataclass
 
 from swarm_follow import wire
 from swarm_follow.clock import Ticker
-from swarm_follow.geo import LocalFrame
+from swarm_follow.geo import LocalFrame, angle_diff_rad, bearing_rad, distance_m
 from swarm_follow.mavlink.link import MissionItem as LinkMissionItem
+from swarm_follow.mavlink.link import VehicleError
 from swarm_follow.missions import MissionItem, PilotTrack, WaypointMission
 from swarm_follow.nodes.common import (
     AccelerationEstimator,
@@ -41,6 +42,29 @@ from swarm_follow.nodes.common import (
 )
 
 log = logging.getLogger("swarm_follow.master")
+
+ORIENTED_RAD = math.radians(2.0)
+"""The scripted master starts the mission once its heading is this close to the mission's first heading."""
+NAV_WAYPOINT = 16
+"""MAV_CMD_NAV_WAYPOINT."""
+
+
+def initial_heading_rad(
+    mission: PilotTrack | WaypointMission, lat_deg: float, lon_deg: float, wp_yaw_behavior: int = 2
+) -> float | None:
+    """The heading a mission starts with, seen from the master at ``lat_deg, lon_deg``: a pilot track's first
+    ``yaw_deg``; in AUTO, the bearing to the first waypoint more than 2 m away when WP_YAW_BEHAVIOR turns
+    the nose to the next waypoint (≥ 1), else None (the copter keeps its heading)."""
+    if isinstance(mission, PilotTrack):
+        return math.radians(float(mission.yaw_deg[0])) if len(mission.yaw_deg) else None
+    if wp_yaw_behavior == 0:
+        return None
+    for item in mission.items[1:]:
+        if item.command != NAV_WAYPOINT or (item.lat_deg == 0.0 and item.lon_deg == 0.0):
+            continue
+        if distance_m(lat_deg, lon_deg, item.lat_deg, item.lon_deg) > 2.0:
+            return float(bearing_rad(lat_deg, lon_deg, item.lat_deg, item.lon_deg))
+    return None
 
 
 @dataclass(frozen=True)
@@ -212,8 +236,9 @@ class MasterNode:
             cfg.takeoff_alt_m, tolerance_m=1.0, timeout_s=clock.to_loop_s(max(60.0, cfg.takeoff_alt_m * 4))
         )
         self.phase = "formation"
-        log.info("master airborne; waiting for %d follower(s) in slot", cfg.expected_followers)
         deadline_s = clock.now_s() + cfg.formation_timeout_s
+        await self._orient(deadline_s)
+        log.info("master airborne; waiting for %d follower(s) in slot", cfg.expected_followers)
         while self.followers_in_slot() < cfg.expected_followers and clock.now_s() < deadline_s:
             await clock.sleep(0.2)
         if self.followers_in_slot() < cfg.expected_followers:
@@ -248,6 +273,36 @@ class MasterNode:
         # Keep broadcasting LAND_REQUESTED a little longer, so every follower hears it.
         await clock.sleep(max(2.0, 5 * cfg.period_s))
         return 0
+
+    async def _orient(self, deadline_s: float) -> None:
+        """Turn to the mission's initial heading while the formation forms, so that the mission starts with
+        every follower in its slot instead of swinging the whole formation round in its first second."""
+        vehicle = self.io.vehicle
+        pos = vehicle.position
+        mission = self.config.mission
+        if pos is None or mission is None:
+            return
+        if isinstance(mission, WaypointMission):
+            try:
+                yaw_behaviour = await vehicle.get_param("WP_YAW_BEHAVIOR")
+            except VehicleError as exc:  # a vehicle that cannot say: assume ArduPilot's default (face the WP)
+                log.debug("WP_YAW_BEHAVIOR unreadable (%s): assuming 2", exc)
+                yaw_behaviour = 2.0
+            heading_rad = initial_heading_rad(mission, pos.lat_deg, pos.lon_deg, int(yaw_behaviour))
+        else:
+            heading_rad = initial_heading_rad(mission, pos.lat_deg, pos.lon_deg)
+        if heading_rad is None:
+            return
+        log.info("master turning to the mission's initial heading %.0f°", math.degrees(heading_rad) % 360)
+        # A position target never times out in GUIDED: hold the take-off point, nose to the mission.
+        await maybe_await(vehicle.send_position(pos.lat_deg, pos.lon_deg, pos.alt_rel_m, heading_rad))
+        clock = self.io.clock
+        while clock.now_s() < deadline_s:
+            fix = self._fix()
+            if fix is not None and abs(angle_diff_rad(fix.heading_rad, heading_rad)) <= ORIENTED_RAD:
+                return
+            await clock.sleep(0.2)
+        log.warning("master did not reach the initial heading before the formation timeout")
 
     async def _fly_track(self, track: PilotTrack) -> None:
         vehicle = self.io.vehicle
