@@ -50,6 +50,19 @@ LandingSpacing = Annotated[
     float,
     typer.Option(help="Spacing of the landing formation the followers land in, m (≥ spacing: in place)."),
 ]
+FormationHeading = Annotated[
+    str,
+    typer.Option(
+        help="What the formation turns with: master (its yaw), track (its course) or fixed (north-up)."
+    ),
+]
+FormationTurnRate = Annotated[
+    float | None,
+    typer.Option(
+        help="Turn-rate limit of the formation, deg/s (default: derived from the outermost slot and the "
+        "followers' caps; inf: none, the slots swing with the master's heading at once)."
+    ),
+]
 MasterTimeout = Annotated[
     float | None, typer.Option(help="Hold after this long without the master, s (default 3 periods, ≥ 0.5).")
 ]
@@ -180,6 +193,8 @@ def run(
     fence_max_alt: FenceMaxAlt = None,
     max_speed: MaxSpeed = 12.0,
     landing_spacing: LandingSpacing = 8.0,
+    formation_heading: FormationHeading = "master",
+    formation_turn_rate: FormationTurnRate = None,
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
 ) -> None:
@@ -221,6 +236,8 @@ def run(
         controller_params=_params("--controller-param", controller_param),
         estimator_params=_params("--estimator-param", estimator_param),
         landing_spacing_m=landing_spacing,
+        formation_heading=formation_heading,
+        formation_turn_rate_deg_s=formation_turn_rate,
     )
     try:
         settings.validate()
@@ -305,6 +322,8 @@ def node_follower(
     fence_max_alt: FenceMaxAlt = None,
     max_speed: MaxSpeed = 12.0,
     landing_spacing: LandingSpacing = 8.0,
+    formation_heading: FormationHeading = "master",
+    formation_turn_rate: FormationTurnRate = None,
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
     takeoff_alt: Annotated[float, typer.Option(help="Take-off altitude, m.")] = 20.0,
@@ -357,6 +376,8 @@ def node_follower(
             controller_params=_params("--controller-param", controller_param),
             estimator_params=_params("--estimator-param", estimator_param),
             landing_spacing_m=landing_spacing,
+            formation_heading=formation_heading,
+            formation_turn_rate_deg_s=formation_turn_rate,
         )
         config.offset_body_m()
         FollowerNode.check_config(config)

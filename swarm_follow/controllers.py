@@ -4,15 +4,17 @@ Everything is in the local NED frame, per control tick, with the time passed in 
 the follower's clock). The input is the follower's **slot** (:class:`SlotTarget`, built by
 :func:`slot_target` from the master estimate and the body-frame formation offset) and its own state
 (:class:`OwnState`); the output a :class:`Command`: a velocity (SET_POSITION_TARGET velocity + yaw) or a
-position target. Every law commands ``yaw = target.yaw_rad`` (the master's heading): ArduPilot resets the
-yaw to WP_YAW_BEHAVIOR when no yaw is sent.
+position target. Every law commands ``yaw = target.yaw_rad`` (the formation frame's heading): ArduPilot
+resets the yaw to WP_YAW_BEHAVIOR when no yaw is sent.
 
-Slot geometry (offset ``r = (right, forward)`` in the master's body frame, heading ψ, rate ψ̇):
+Slot geometry (offset ``r = (right, forward)`` in the formation frame, heading ψ, rate ψ̇, acceleration ψ̈;
+the frame is the governed master heading of :mod:`swarm_follow.formation_frame`):
 
     east = right·cosψ + forward·sinψ,      north = −right·sinψ + forward·cosψ
-    v_slot = v_master + ω × r_world,       a_slot = a_master + ω × (ω × r_world)   (ω = ψ̇·ẑ_down, ψ̈ = 0)
+    v_slot = v_master + ω × r_world,       a_slot = a_master + ω̇ × r_world + ω × (ω × r_world)   (ω = ψ̇·ẑ_down)
 
-so with ``r_world = (n, e)`` the rotation terms are ``ω × r = ψ̇·(−e, n)`` and ``ω × (ω × r) = −ψ̇²·(n, e)``.
+so with ``r_world = (n, e)`` the rotation terms are ``ω × r = ψ̇·(−e, n)``, ``ω̇ × r = ψ̈·(−e, n)`` and
+``ω × (ω × r) = −ψ̇²·(n, e)``.
 
 Laws (``e = slot − own``; ``T`` the prediction time):
 
@@ -163,25 +165,35 @@ class CommandLimits:
 
 
 def slot_target(
-    estimate: MasterEstimate, offset_body_m: tuple[float, float], offset_down_m: float = 0.0
+    estimate: MasterEstimate,
+    offset_body_m: tuple[float, float],
+    offset_down_m: float = 0.0,
+    *,
+    heading_rad: float | None = None,
+    heading_rate_rad_s: float | None = None,
+    heading_accel_rad_s2: float = 0.0,
 ) -> SlotTarget:
     """The slot of body offset ``(right_m, forward_m)`` (and ``offset_down_m``) around the master estimate.
 
-    Position ``master + R(ψ)·r``; velocity adds ``ψ̇ × r``, acceleration ``ψ̇ × (ψ̇ × r)`` (module docstring).
+    Position ``master + R(ψ)·r``; velocity adds ``ψ̇ × r``, acceleration ``ψ̈ × r + ψ̇ × (ψ̇ × r)``. The
+    heading ψ, its rate and acceleration are the formation frame's when given
+    (:mod:`swarm_follow.formation_frame`), else the master estimate's heading and rate (and ψ̈ = 0).
     """
     right_m, forward_m = float(offset_body_m[0]), float(offset_body_m[1])
-    psi = float(estimate.heading_rad)
-    rate = float(estimate.heading_rate_rad_s)
+    psi = float(estimate.heading_rad if heading_rad is None else heading_rad)
+    rate = float(estimate.heading_rate_rad_s if heading_rate_rad_s is None else heading_rate_rad_s)
+    rate_dot = float(heading_accel_rad_s2)
     c, s = math.cos(psi), math.sin(psi)
     north_m = -right_m * s + forward_m * c
     east_m = right_m * c + forward_m * s
     r = np.array([north_m, east_m, float(offset_down_m)])
     omega_cross_r = np.array([-rate * east_m, rate * north_m, 0.0])
+    tangential = np.array([-rate_dot * east_m, rate_dot * north_m, 0.0])
     centripetal = np.array([-(rate**2) * north_m, -(rate**2) * east_m, 0.0])
     return SlotTarget(
         pos_ned_m=np.asarray(estimate.pos_ned_m, dtype=float) + r,
         vel_ned_m_s=np.asarray(estimate.vel_ned_m_s, dtype=float) + omega_cross_r,
-        acc_ned_m_s2=np.asarray(estimate.acc_ned_m_s2, dtype=float) + centripetal,
+        acc_ned_m_s2=np.asarray(estimate.acc_ned_m_s2, dtype=float) + tangential + centripetal,
         yaw_rad=psi,
         yaw_rate_rad_s=rate,
         source_master_time_s=estimate.source_master_time_s,

@@ -18,6 +18,22 @@ summaries ignore. The run summary reports both ``rms_error_m`` (3-D) and ``rms_e
 Only the following phase counts: from the master's first mission command to its last
 (:func:`phase_mask`; the run log marks it ``phase == "mission"`` in the master's log).
 
+Slot error against the formation frame
+--------------------------------------
+The slots turn with the *formation frame* (:mod:`swarm_follow.formation_frame`), a governed heading every
+follower computes from the master's packets and logs (``frame_heading_rad``). :func:`frame_slot_error_m` is
+the follower against the slot laid out from the master's *true* position and that heading: what the system
+promises. Beside the error against the true heading it separates the follower's tracking (this one) from
+the formation's deliberate lag behind a master that yaws faster than the slots can fly.
+
+Turns
+-----
+:func:`formation_turns` finds the intervals where the frame turns (rate ≥ ``min_rate_rad_s`` for at least
+``min_turn_s``, gaps shorter than ``merge_gap_s`` merged) and, for each, the re-form time: from the turn's
+start until every follower is within ``threshold_m`` (horizontal) of its frame slot, after the turn's end,
+for ``hold_s``; and the closest approach between any two vehicles, the master included, from its start to
+re-forming.
+
 Belief error (the thesis' measure)
 ----------------------------------
 The thesis measured the follower against the slot computed from the follower's own latest belief of the
@@ -166,6 +182,114 @@ def slot_error_m(
         offset_down_m,
     )
     return np.asarray(np.linalg.norm(e[:, :2] if horizontal else e, axis=1), dtype=np.float64)
+
+
+def frame_slot_error_m(
+    master_t_s: ArrayLike,
+    master_ned_m: ArrayLike,
+    follower_t_s: ArrayLike,
+    follower_ned_m: ArrayLike,
+    frame_heading_rad: ArrayLike,
+    offset_body_m: ArrayLike,
+    offset_down_m: ArrayLike = 0.0,
+    *,
+    horizontal: bool = False,
+) -> FloatArray:
+    """Distance (M,) from each follower sample to its slot laid out from the master's true position at the
+    same instant and the formation frame heading the follower logged for that sample (M,). NaN outside the
+    master's time span and where the frame is unknown."""
+    ft = _as_times(follower_t_s, "follower_t_s")
+    fp = _as_ned(follower_ned_m, ft.size, "follower_ned_m")
+    psi = np.asarray(frame_heading_rad, dtype=np.float64).reshape(-1)
+    if psi.size != ft.size:
+        raise ValueError(f"frame_heading_rad must have {ft.size} samples, got {psi.size}")
+    mt = _as_times(master_t_s, "master_t_s")
+    mp, _ = interpolate_pose(mt, master_ned_m, np.zeros(mt.size), ft)
+    e = fp - slot_position_ned_m(mp, psi, offset_body_m, offset_down_m)
+    return np.asarray(np.linalg.norm(e[:, :2] if horizontal else e, axis=1), dtype=np.float64)
+
+
+def formation_turns(
+    t_s: ArrayLike,
+    frame_rate_rad_s: ArrayLike,
+    frame_error_m: Mapping[str, tuple[ArrayLike, ArrayLike]],
+    tracks: Mapping[str, tuple[ArrayLike, ArrayLike]],
+    *,
+    min_rate_rad_s: float = math.radians(0.5),
+    min_turn_s: float = 1.0,
+    merge_gap_s: float = 2.0,
+    threshold_m: float = 1.0,
+    hold_s: float = 1.0,
+) -> list[dict[str, float]]:
+    """The formation's turns (module docstring): ``[{start_s, end_s, turn_s, reform_s, min_separation_m}]``.
+
+    ``t_s``/``frame_rate_rad_s``: one follower's log of the frame's rate (every follower computes the same
+    frame); ``frame_error_m``: per follower ``(t_s, error_m)`` against its frame slot; ``tracks``: every
+    vehicle's ``(t_s, ned_m)`` for the separation. ``reform_s`` is NaN when the swarm never re-forms.
+    """
+    t = _as_times(t_s, "t_s")
+    rate = np.abs(np.asarray(frame_rate_rad_s, dtype=np.float64).reshape(-1))
+    turning = np.isfinite(rate) & (rate >= min_rate_rad_s)
+    spans: list[list[float]] = []
+    for i in np.flatnonzero(turning):
+        if spans and t[i] - spans[-1][1] <= merge_gap_s:
+            spans[-1][1] = float(t[i])
+        else:
+            spans.append([float(t[i]), float(t[i])])
+    out: list[dict[str, float]] = []
+    for start_s, end_s in spans:
+        if end_s - start_s < min_turn_s:
+            continue
+        reformed_s = _all_within_after(frame_error_m, end_s, threshold_m, hold_s)
+        until_s = reformed_s if math.isfinite(reformed_s) else math.inf
+        window = {}
+        for name, (tt, pp) in tracks.items():
+            tt_a = _as_times(tt, name)
+            keep = (tt_a >= start_s) & (tt_a <= until_s)
+            window[name] = (tt_a[keep], np.asarray(pp, dtype=np.float64).reshape(-1, 3)[keep])
+        sep, _, _ = min_separation_m(window)
+        out.append(
+            {
+                "start_s": start_s,
+                "end_s": end_s,
+                "turn_s": end_s - start_s,
+                "reform_s": reformed_s - start_s,
+                "min_separation_m": sep,
+            }
+        )
+    return out
+
+
+def _all_within_after(
+    errors: Mapping[str, tuple[ArrayLike, ArrayLike]], after_s: float, threshold_m: float, hold_s: float
+) -> float:
+    """First time ≥ ``after_s`` from which every follower's error stays ≤ ``threshold_m`` for ``hold_s``
+    (NaN if there is none)."""
+    series = []
+    for tt, ee in errors.values():
+        t = _as_times(tt, "t_s")
+        e = np.asarray(ee, dtype=np.float64).reshape(-1)
+        keep = t >= after_s
+        series.append((t[keep], e[keep]))
+    candidate = after_s
+    while True:
+        latest = candidate
+        for t, e in series:  # each follower's first settled time from the candidate on
+            keep = t >= candidate
+            if not np.any(keep):
+                return float("nan")
+            settle = time_to_settle_s(t[keep], e[keep], threshold_m, hold_s)
+            if not math.isfinite(settle):
+                return float("nan")
+            latest = max(latest, float(t[keep][0]) + settle)
+        if all(_within(t, e, latest, hold_s, threshold_m) for t, e in series):
+            return latest
+        candidate = latest + 0.05
+
+
+def _within(t: FloatArray, e: FloatArray, from_s: float, hold_s: float, threshold_m: float) -> bool:
+    span = (t >= from_s) & (t <= from_s + hold_s)
+    return bool(np.any(span)) and bool(np.all(np.isfinite(e[span]) & (e[span] <= threshold_m)))
 
 
 def belief_error_m(

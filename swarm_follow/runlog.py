@@ -144,6 +144,8 @@ FOLLOWER_COLUMNS: tuple[Column, ...] = (
     _C("master_vel_d_m_s", "m/s", "believed master velocity down"),
     _C("master_heading_rad", "rad", "believed master heading"),
     _C("master_heading_rate_rad_s", "rad/s", "believed master heading rate"),
+    _C("frame_heading_rad", "rad", "formation frame heading at the fix's time (the slots' orientation)"),
+    _C("frame_heading_rate_rad_s", "rad/s", "formation frame turn rate"),
     _C("slot_north_m", "m", "slot north from the believed master state"),
     _C("slot_east_m", "m", "slot east from the believed master state"),
     _C("slot_down_m", "m", "slot down from the believed master state"),
@@ -484,6 +486,8 @@ def summarize_run(
     ``offsets`` overrides a follower's ``(right_m, forward_m[, down_m])``; by default they are read from its
     log's ``offset_*`` columns, row by row. Keys per follower: ``rms_error_m, p95_error_m, max_error_m,
     mean_error_m, n_samples`` (3-D), ``rms_error_h_m, p95_error_h_m, max_error_h_m`` (horizontal),
+    ``rms_error_frame_m, p95_error_frame_m, max_error_frame_m`` (against the formation frame's slot, when
+    logged),
     ``belief_rms_error_m, belief_max_error_m`` (the thesis' measure), ``time_to_settle_s`` (first time the
     3-D error stays ≤ ``settle_threshold_m`` for ``settle_hold_s``), ``min_separation_m`` with
     ``min_separation_with`` and ``min_separation_t_s`` (closest approach to any other vehicle, master
@@ -533,6 +537,14 @@ def summarize_run(
             sb = metrics.summarize_errors(metrics.belief_error_m(fp, slot))
         else:
             sb = metrics.summarize_errors([])
+        if "frame_heading_rad" in w and w["frame_heading_rad"].notna().any():
+            ef = metrics.frame_slot_error_m(
+                mt, mp, ft, fp, w["frame_heading_rad"].to_numpy(dtype=float), body, down
+            )
+            sf = metrics.summarize_errors(ef)
+            s["rms_error_frame_m"] = sf["rms_error_m"]
+            s["p95_error_frame_m"] = sf["p95_error_m"]
+            s["max_error_frame_m"] = sf["max_error_m"]
         s["belief_rms_error_m"] = sb["rms_error_m"]
         s["belief_max_error_m"] = sb["max_error_m"]
         s["time_to_settle_s"] = metrics.time_to_settle_s(ft, e3, settle_threshold_m, settle_hold_s)
@@ -621,13 +633,46 @@ def write_thesis_csv(
     return p
 
 
+def summarize_turns(run: Run) -> list[dict[str, float]]:
+    """The formation's turns during the mission (:func:`metrics.formation_turns`): when the frame turned, how
+    long the swarm took to re-form within 1 m of the frame's slots, and the closest approach meanwhile."""
+    if run.master is None or not run.followers:
+        return []
+    interval = run.mission_interval_s()
+    if interval is None:
+        return []
+    m = run.master
+    mt, mp = m["t_s"].to_numpy(dtype=float), _ned(m)
+    order = np.argsort(mt, kind="stable")
+    mt, mp = mt[order], mp[order]
+    start_s, end_s = interval
+    mm = metrics.phase_mask(mt, start_s, end_s)
+    tracks: dict[str, tuple[np.ndarray, np.ndarray]] = {"master": (mt[mm], mp[mm])}
+    errors: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    rate_log: tuple[np.ndarray, np.ndarray] | None = None
+    for name, df in sorted(run.followers.items()):
+        if "frame_heading_rad" not in df:
+            return []
+        df = df.sort_values("t_s", kind="stable")
+        w = df[metrics.phase_mask(df["t_s"].to_numpy(dtype=float), start_s, end_s)]
+        ft, fp = w["t_s"].to_numpy(dtype=float), _ned(w)
+        body, down = _follower_offsets(w, None, name)
+        psi = w["frame_heading_rad"].to_numpy(dtype=float)
+        errors[name] = (ft, metrics.frame_slot_error_m(mt, mp, ft, fp, psi, body, down, horizontal=True))
+        tracks[name] = (ft, fp)
+        if rate_log is None:
+            rate_log = (ft, w["frame_heading_rate_rad_s"].to_numpy(dtype=float))
+    assert rate_log is not None
+    return metrics.formation_turns(rate_log[0], rate_log[1], errors, tracks)
+
+
 def write_run_outputs(run_dir: str | Path, settings: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """After a run: summarize it, write ``summary.json`` (``{"settings": ..., "followers": {...}}``) and one
     ``thesis_<id>.csv`` per follower. Returns the summary dict."""
     folder = RunFolder(run_dir)
     run = load_run(folder.directory)
     followers = summarize_run(run)
-    summary = {"settings": dict(settings or {}), "followers": followers}
+    summary = {"settings": dict(settings or {}), "followers": followers, "turns": summarize_turns(run)}
     folder.write_json(SUMMARY_JSON, summary)
     assert run.master is not None  # summarize_run raised otherwise
     for name, df in run.followers.items():

@@ -32,7 +32,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from swarm_follow import assignment, controllers, estimation, formations, missions, runlog, transport
+from swarm_follow import (
+    assignment,
+    controllers,
+    estimation,
+    formation_frame,
+    formations,
+    missions,
+    runlog,
+    transport,
+)
 from swarm_follow.geo import LocalFrame
 from swarm_follow.missions import PilotTrack, WaypointMission
 from swarm_follow.nodes.follower import FollowerConfig
@@ -93,6 +102,10 @@ class RunSettings:
     """Extra parameters of the estimator (e.g. ``assumed_min_latency_s``)."""
     landing_spacing_m: float = 8.0
     """Spacing of the landing formation (the followers' ``landing_spacing_m``)."""
+    formation_heading: str = "master"
+    """What the formation frame follows (master, track, fixed: the followers' ``formation_heading``)."""
+    formation_turn_rate_deg_s: float | None = None
+    """The formation frame's turn-rate limit (None: derived; inf: no governor)."""
     # virtual-time network model
     latency_s: float = 0.0
     jitter_s: float = 0.0
@@ -121,6 +134,7 @@ class RunSettings:
             if not (math.isfinite(value) and value >= 0 if name == "lost_action_after_s" else value > 0):
                 raise ValueError(f"{name.removesuffix('_m').removesuffix('_s').replace('_', '-')} must be "
                                  f"a positive number, got {value}")  # fmt: skip
+        formation_frame.check_frame_options(self.formation_heading, self.formation_turn_rate_deg_s)
         if self.lost_action not in ("hold", "land", "rtl"):
             raise ValueError(f"lost action must be hold, land or rtl, got {self.lost_action!r}")
         if not 0.0 <= self.loss < 1.0:
@@ -240,12 +254,22 @@ def write_extras(run: runlog.Run) -> None:
     runlog.write_parquet_copies(run.directory)
 
 
-def format_summary(per_follower: dict[str, dict[str, Any]]) -> str:
-    lines = [f"{'follower':>9} {'RMS m':>8} {'p95 m':>8} {'max m':>8} {'min sep m':>10}"]
+def format_summary(
+    per_follower: dict[str, dict[str, Any]], turns: list[dict[str, float]] | None = None
+) -> str:
+    """The console table: slot error against the master's true heading, against the formation frame, and
+    the closest approach; then one line per formation turn (re-form time, separation)."""
+    lines = [f"{'follower':>9} {'RMS m':>8} {'p95 m':>8} {'max m':>8} {'frame RMS m':>12} {'min sep m':>10}"]
     for name, s in per_follower.items():
         lines.append(
             f"{name:>9} {s.get('rms_error_m', math.nan):8.2f} {s.get('p95_error_m', math.nan):8.2f} "
-            f"{s.get('max_error_m', math.nan):8.2f} {s.get('min_separation_m', math.nan):10.1f}"
+            f"{s.get('max_error_m', math.nan):8.2f} {s.get('rms_error_frame_m', math.nan):12.2f} "
+            f"{s.get('min_separation_m', math.nan):10.1f}"
+        )
+    for turn in turns or []:
+        lines.append(
+            f"formation turn at {turn['start_s']:.0f} s: turned {turn['turn_s']:.1f} s, re-formed "
+            f"{turn['reform_s']:.1f} s after it began, min separation {turn['min_separation_m']:.1f} m"
         )
     return "\n".join(lines)
 
@@ -279,6 +303,8 @@ def follower_config(settings: RunSettings, plan: SwarmPlan, index: int) -> Follo
         controller_params=dict(settings.controller_params),
         estimator_params=dict(settings.estimator_params),
         landing_spacing_m=settings.landing_spacing_m,
+        formation_heading=settings.formation_heading,
+        formation_turn_rate_deg_s=settings.formation_turn_rate_deg_s,
         master_timeout_s=settings.effective_master_timeout_s,
         lost_action=settings.lost_action,
         lost_action_after_s=settings.lost_action_after_s,
@@ -325,6 +351,11 @@ class VirtualResult:
     sim_time_s: float
     wall_time_s: float
     exit_codes: dict[str, int]
+
+    def turns(self) -> list[dict[str, float]]:
+        """The formation's turns in this flight (:func:`runlog.summarize_turns`)."""
+        run = runlog.Run(directory=Path("."), master=self.master, followers=self.followers)
+        return runlog.summarize_turns(common_frame(run))
 
 
 async def fly_virtual_async(
@@ -445,17 +476,20 @@ def run_virtual_swarm(settings: RunSettings) -> int:
     result.master.to_csv(folder.path(runlog.MASTER_LOG), index=False)
     for name, df in result.followers.items():
         df.to_csv(folder.path(runlog.follower_log_name(name)), index=False)
+    run = runlog.load_run(folder.directory)
+    turns = runlog.summarize_turns(common_frame(run))
     folder.write_json(
         runlog.SUMMARY_JSON,
         {
             "settings": settings.describe(),
             "followers": result.summary,
+            "turns": turns,
             "sim_time_s": result.sim_time_s,
             "wall_time_s": result.wall_time_s,
         },
     )
-    write_extras(runlog.load_run(folder.directory))
-    print(format_summary(result.summary))
+    write_extras(run)
+    print(format_summary(result.summary, turns))
     print(
         f"flew {result.sim_time_s:.0f} s of simulated time in {result.wall_time_s:.1f} s; run folder: "
         f"{folder.directory}"
@@ -623,7 +657,10 @@ class RealtimeRun:
             "--altitude-floor", str(safety.altitude_floor_m),
             "--max-speed", str(safety.max_speed_h_m_s),
             "--landing-spacing", str(s.landing_spacing_m),
+            "--formation-heading", s.formation_heading,
         ]  # fmt: skip
+        if s.formation_turn_rate_deg_s is not None:
+            args += ["--formation-turn-rate", str(s.formation_turn_rate_deg_s)]
         for name, value in s.controller_params.items():
             args += ["--controller-param", f"{name}={value}"]
         for name, value in s.estimator_params.items():
@@ -780,15 +817,17 @@ class RealtimeRun:
         except runlog.RunLogError as exc:
             console.print(f"no summary: {exc}")
             per_follower = {}
+        turns = runlog.summarize_turns(common_frame(run)) if per_follower else []
         summary = {
             "settings": self.settings.describe(),
             "plan": {"follower_slots": self.plan.follower_slots},
             "exit_codes": codes,
             "followers": per_follower,
+            "turns": turns,
         }
         self.folder.write_json(runlog.SUMMARY_JSON, summary)
         write_extras(run)
-        print(format_summary(per_follower))
+        print(format_summary(per_follower, turns))
         print(f"run folder: {self.folder.directory}")
         if self.interrupted:
             return 130

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow import controllers, estimation, formations, safety, wire
+from swarm_follow import controllers, estimation, formation_frame, formations, safety, wire
 from swarm_follow.clock import Ticker
 from swarm_follow.gcs.model import SeqStats
 from swarm_follow.geo import LocalFrame
@@ -84,6 +84,11 @@ class FollowerConfig:
     hold distance here): on the master's LAND flag the follower flies to its slot of the same formation
     shrunk to this spacing around the master, then lands. At or above ``spacing_m`` it lands in place."""
     ready_timeout_s: float = 120.0
+    formation_heading: str = "master"
+    """What the formation frame follows: the master's yaw, its course (``track``) or north (``fixed``)."""
+    formation_turn_rate_deg_s: float | None = None
+    """Turn-rate limit of the formation frame: None derives it from the outermost slot and the caps;
+    ``inf`` disables the governor (the slots rotate with the master's heading at once)."""
     safety: safety.SafetyConfig = field(default_factory=lambda: safety.SafetyConfig())
     """Separation, speed/acceleration caps, altitude floor and geofence."""
 
@@ -107,6 +112,26 @@ class FollowerConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.takeoff_alt_m <= 0:
             raise ValueError(f"takeoff altitude must be > 0 m, got {self.takeoff_alt_m!r}")
+        formation_frame.check_frame_options(self.formation_heading, self.formation_turn_rate_deg_s)
+
+    def outer_radius_m(self) -> float:
+        """Horizontal distance of the formation's outermost slot from the master (the same for every
+        follower of the formation: the formation frame's turn limits derive from it)."""
+        formation = formations.get_formation(self.formation, **self.formation_options)
+        offsets = formation.body_offsets(self.n_uavs, self.spacing_m)
+        rel = offsets - offsets[formation.master_slot(self.n_uavs)]
+        return float(np.max(np.hypot(rel[:, 0], rel[:, 1])))
+
+    def make_formation_frame(self) -> formation_frame.FormationFrame:
+        """The formation frame this follower keeps (every follower of a swarm builds the same one)."""
+        rate = self.formation_turn_rate_deg_s
+        limits = formation_frame.derived_turn_limits(
+            self.outer_radius_m(),
+            min(self.limits.max_speed_h_m_s, self.safety.max_speed_h_m_s),
+            min(self.limits.max_accel_m_s2, self.safety.max_accel_m_s2),
+            max_rate_rad_s=None if rate is None else math.radians(rate),
+        )
+        return formation_frame.FormationFrame(self.formation_heading, limits)
 
     def offset_body_m(self) -> tuple[float, float]:
         """This follower's (right_m, forward_m) offset from the master."""
@@ -164,6 +189,8 @@ class FollowerNode:
         self.sysid = sysid_of(io.vehicle)
         self.phase = "start"
         self.frame: LocalFrame | None = None
+        self.formation_frame = config.make_formation_frame()
+        """The heading the slots are laid out about, from the master's packets (formation_frame)."""
         self.master_sysid: int | None = config.master_sysid
         self.master_flags = wire.Flags(0)
         self._last_master_time_s: float | None = None
@@ -245,6 +272,24 @@ class FollowerNode:
                 heading_rate_rad_s=packet.heading_rate_rad_s,
             )
         )
+        self.formation_frame.update(
+            packet.time_boot_ms / 1000.0,
+            packet.heading_rad,
+            packet.heading_rate_rad_s,
+            packet.vel_n_m_s,
+            packet.vel_e_m_s,
+        )
+
+    def frame_heading(self, estimate: estimation.MasterEstimate) -> formation_frame.FrameState:
+        """The formation frame at the estimate's time (in the master's clock: its newest packet's time plus
+        the estimate's age). Ungoverned on the master's yaw it is the estimate's heading and rate."""
+        frame = self.formation_frame
+        master_time_s = (estimate.source_master_time_s or 0.0) + estimate.age_s
+        if (frame.limits is None and frame.mode == "master") or not frame.started:
+            return formation_frame.FrameState(
+                master_time_s, estimate.heading_rad, estimate.heading_rate_rad_s, 0.0
+            )
+        return frame.at(master_time_s)
 
     async def _receive_loop(self) -> None:
         while True:
@@ -375,7 +420,15 @@ class FollowerNode:
         target: controllers.SlotTarget | None = None
         if estimate is not None:
             self.phase = "following"
-            target = controllers.slot_target(estimate, self.offset_body_m, cfg.offset_down_m)
+            heading = self.frame_heading(estimate)
+            target = controllers.slot_target(
+                estimate,
+                self.offset_body_m,
+                cfg.offset_down_m,
+                heading_rad=heading.heading_rad,
+                heading_rate_rad_s=heading.rate_rad_s,
+                heading_accel_rad_s2=heading.accel_rad_s2,
+            )
             command = self.controller.update(now_s, own, target)
             if command.kind == "velocity":
                 factor = self.monitor.resume_factor(now_s)
@@ -423,8 +476,8 @@ class FollowerNode:
             return None
         master_ned_m = self._master_heard[1]
         scale = cfg.landing_spacing_m / cfg.spacing_m
-        heading_rad = self.estimator.estimate(self.io.clock.now_s())
-        psi = heading_rad.heading_rad if heading_rad is not None else fix.heading_rad
+        estimate = self.estimator.estimate(self.io.clock.now_s())
+        psi = self.frame_heading(estimate).heading_rad if estimate is not None else fix.heading_rad
         north_m, east_m = formations.body_to_ned(
             self.offset_body_m[0] * scale, self.offset_body_m[1] * scale, psi
         )
@@ -580,6 +633,10 @@ class FollowerNode:
             float(np.linalg.norm(fix.pos_ned_m - target.pos_ned_m)) if target is not None else math.nan
         )
         kinds = sorted({i.kind for i in interventions if i.kind not in ("speed_cap", "accel_cap")})
+        # The frame heading at the fix's time (the slot is computed for the tick's time ``now_s``).
+        frame_at_fix_rad = (
+            target.yaw_rad - target.yaw_rate_rad_s * (now_s - fix.time_s) if target is not None else math.nan
+        )
         others = [pos for _, pos, _ in self._peers.values()]
         if estimate is not None:
             others.append(estimate.pos_ned_m)
@@ -604,6 +661,8 @@ class FollowerNode:
             master_vel_d_m_s=master_vel[2],
             master_heading_rad=estimate.heading_rad if estimate is not None else math.nan,
             master_heading_rate_rad_s=estimate.heading_rate_rad_s if estimate is not None else math.nan,
+            frame_heading_rad=frame_at_fix_rad,
+            frame_heading_rate_rad_s=target.yaw_rate_rad_s if target is not None else math.nan,
             slot_north_m=slot[0],
             slot_east_m=slot[1],
             slot_down_m=slot[2],

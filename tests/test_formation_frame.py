@@ -1,0 +1,145 @@
+"""The formation frame (swarm_follow.formation_frame): the governed heading the slots are laid out about."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from swarm_follow.formation_frame import (
+    FormationFrame,
+    FrameError,
+    TurnLimits,
+    derived_turn_limits,
+)
+from swarm_follow.geo import angle_diff_rad
+
+R_M = 100.0
+LIMITS = derived_turn_limits(R_M, 12.0, 5.0)
+assert LIMITS is not None
+
+
+def fly(frame: FormationFrame, heading_at, t_end_s: float, period_s: float = 0.1, vel=(0.0, 0.0)):
+    """Feed one packet per period (heading from ``heading_at(t)``); the frame's state at every packet."""
+    out = []
+    n = round(t_end_s / period_s)
+    for k in range(n + 1):
+        t = k * period_s
+        frame.update(t, heading_at(t), 0.0, *vel)
+        out.append(frame.at(t))
+    return out
+
+
+def test_a_heading_step_turns_within_the_derived_rate_and_acceleration() -> None:
+    frame = FormationFrame("master", LIMITS)
+    states = fly(frame, lambda t: 0.0 if t < 1.0 else math.pi / 2, 40.0)
+    rate = np.array([s.rate_rad_s for s in states])
+    accel = np.array([s.accel_rad_s2 for s in states])
+    assert np.max(np.abs(rate)) * R_M <= LIMITS.speed_budget_m_s + 1e-9
+    assert np.max(np.abs(accel)) * R_M <= LIMITS.accel_budget_m_s2 + 1e-9
+    assert abs(angle_diff_rad(states[-1].heading_rad, math.pi / 2)) < math.radians(0.1)
+    # ... and reaches the new heading in about the time-optimal profile at those limits, not much later.
+    done = next(s.time_s for s in states if abs(angle_diff_rad(s.heading_rad, math.pi / 2)) < math.radians(1))
+    w, a = LIMITS.speed_budget_m_s / R_M, LIMITS.accel_budget_m_s2 / R_M
+    optimal_s = (math.pi / 2) / w + w / a
+    assert optimal_s - 1.5 < done - 1.0 < optimal_s + 2.0
+
+
+def test_the_rate_limit_leaves_room_for_the_masters_own_speed() -> None:
+    hover = LIMITS.max_rate_rad_s(0.0)
+    assert LIMITS.max_rate_rad_s(4.0) == pytest.approx((LIMITS.speed_budget_m_s - 4.0) / R_M)
+    assert LIMITS.max_rate_rad_s(50.0) == pytest.approx(0.05 * hover)  # floor: never frozen for good
+    frame = FormationFrame("master", LIMITS)
+    states = fly(frame, lambda t: 0.0 if t < 1.0 else math.pi, 30.0, vel=(5.0, 0.0))
+    assert max(abs(s.rate_rad_s) for s in states) * R_M + 5.0 <= LIMITS.speed_budget_m_s + 1e-9
+
+
+def test_followers_agree_whatever_their_tick_times() -> None:
+    """Two followers extrapolating at different instants between packets hold the same state at packets."""
+    a, b = FormationFrame("master", LIMITS), FormationFrame("master", LIMITS)
+    for k in range(300):
+        t = 0.1 * k
+        heading = math.radians(120.0) if t > 2.0 else 0.0
+        a.update(t, heading, 0.0, 0.0, 0.0)
+        b.update(t, heading, 0.0, 0.0, 0.0)
+        a.at(t + 0.013)  # a's ticks
+        b.at(t + 0.071)
+        b.at(t + 0.093)  # b ticks twice
+        assert a.at(t).heading_rad == b.at(t).heading_rad
+        assert a.at(t).rate_rad_s == b.at(t).rate_rad_s
+
+
+def test_a_lost_packet_moves_the_frame_by_a_fraction_of_a_degree() -> None:
+    full, lossy = FormationFrame("master", LIMITS), FormationFrame("master", LIMITS)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for k in range(400):
+        t = 0.1 * k
+        heading = math.radians(90.0) if t > 2.0 else 0.0
+        full.update(t, heading, 0.0, 0.0, 0.0)
+        if k == 0 or rng.random() > 0.3:
+            lossy.update(t, heading, 0.0, 0.0, 0.0)
+        worst = max(worst, abs(angle_diff_rad(full.at(t + 0.05).heading_rad, lossy.at(t + 0.05).heading_rad)))
+    assert worst < math.radians(0.5)
+
+
+def test_a_corner_wobble_is_not_passed_on_to_the_slots() -> None:
+    """SITL's heading wobbles ~1.7° at a corner at up to 0.06 rad/s for about half a second: ungoverned, a
+    100 m slot swings at 6 m/s; the frame passes on a fraction of it."""
+    wobble = math.radians(1.7)
+
+    def heading(t: float) -> float:
+        return wobble * math.sin(math.pi * (t - 1.0) / 0.5) if 1.0 < t < 1.5 else 0.0
+
+    states = fly(FormationFrame("master", LIMITS), heading, 10.0, period_s=0.02)
+    assert max(abs(s.rate_rad_s) for s in states) * R_M < 1.5  # ungoverned: 0.06 rad/s · 100 m = 6 m/s
+    assert max(abs(s.heading_rad) for s in states) < 0.5 * wobble
+
+
+def test_a_master_spinning_faster_than_the_formation_may_turn_is_followed_round() -> None:
+    """No U-turn when the master's heading passes 180° ahead of the frame."""
+    spin = math.radians(15.0)
+    frame = FormationFrame("master", LIMITS)
+    states = fly(frame, lambda t: math.remainder(spin * min(t, 48.0), 2 * math.pi), 200.0)
+    assert min(s.rate_rad_s for s in states) > -1e-9
+    turned = sum(angle_diff_rad(b.heading_rad, a.heading_rad) for a, b in itertools.pairwise(states))
+    assert turned == pytest.approx(2 * math.pi, abs=1e-6)  # 720° asked: one lap behind at most is kept
+
+
+def test_track_mode_follows_the_course_and_holds_it_when_slow() -> None:
+    frame = FormationFrame("track", None)
+    frame.update(0.0, 1.0, 0.0, 0.0, 0.0)  # hovering: the master's yaw until it first moves
+    assert frame.at(0.0).heading_rad == pytest.approx(1.0)
+    frame.update(0.1, 1.0, 0.0, 0.0, 5.0)  # flying east
+    assert frame.at(0.1).heading_rad == pytest.approx(math.pi / 2)
+    frame.update(0.2, 1.0, 0.0, 0.3, 0.0)  # slower than the threshold: keeps the last course
+    assert frame.at(0.2).heading_rad == pytest.approx(math.pi / 2)
+
+
+def test_fixed_mode_is_north_up_and_never_turns() -> None:
+    frame = FormationFrame("fixed", LIMITS)
+    states = fly(frame, lambda t: math.radians(70.0) * t, 10.0)
+    assert all(s.heading_rad == 0.0 and s.rate_rad_s == 0.0 for s in states)
+
+
+def test_ungoverned_frame_copies_the_heading_and_its_rate() -> None:
+    frame = FormationFrame("master", None)
+    frame.update(1.0, 0.5, 0.2, 0.0, 0.0)
+    assert frame.at(1.0).heading_rad == 0.5
+    assert frame.at(1.5).heading_rad == pytest.approx(0.6)
+    assert frame.at(1.5).rate_rad_s == 0.2
+
+
+def test_derived_limits_and_bad_values() -> None:
+    assert derived_turn_limits(100.0, 12.0, 5.0, max_rate_rad_s=math.inf) is None
+    assert derived_turn_limits(0.0, 12.0, 5.0) is None
+    capped = derived_turn_limits(100.0, 12.0, 5.0, max_rate_rad_s=0.01)
+    assert isinstance(capped, TurnLimits) and capped.max_rate_rad_s(0.0) == 0.01
+    with pytest.raises(FrameError, match="turn rate"):
+        derived_turn_limits(100.0, 12.0, 5.0, max_rate_rad_s=-1.0)
+    with pytest.raises(FrameError, match="unknown formation heading"):
+        FormationFrame("sideways")
+    with pytest.raises(FrameError, match="no master packet"):
+        FormationFrame().at(0.0)
