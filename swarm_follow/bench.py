@@ -22,9 +22,11 @@ is selected (mission ``upv_followme``, loss 0, no latency, the "fine" period 0.1
     D  laws × network conditions      at the fine period
     E  prediction-time sweeps         predict, velocity, pid × T (PREDICTION_SWEEPS_S), thesis period, ``none``
     F  missions                       the default law, 3 followers, fine period (the per-mission target)
+    G  formation frames               F again with the frame on the course (track), north-up (fixed) and
+                                      ungoverned (turn rate inf) beside F's governed master heading
 
-Every block uses ``followers`` followers (default 1) except F. Duplicates are flown once. With all defaults
-this is 74 flights: 67 of 1 follower (15 of them the sweeps) and 7 of 3 followers; about 30 min on this
+Every block uses ``followers`` followers (default 1) except F and G. Duplicates are flown once. With all defaults
+this is 95 flights: 67 of 1 follower (15 of them the sweeps) and 28 of 3 followers; about 30 min on this
 machine today (2 cores, shared; a 1-follower flight of upv_followme flies at 4–10× real time).
 ``full=True`` flies the whole cross product C × E (allowed pairs) × M × P × L × N instead (plus E).
 ``quick=True`` flies four flights (47 s here today, 1.5 min when the machine is loaded): ``ffpid/kalman`` and ``pid/none`` at 0.1 s,
@@ -185,6 +187,18 @@ class FlightSpec:
     seed: int = 0
     formation: str = FORMATION
     spacing_m: float = SPACING_M
+    formation_heading: str = "master"
+    """What the formation frame follows (master, track, fixed)."""
+    formation_turn_rate_deg_s: float | None = None
+    """The frame's turn-rate limit (None: derived from the caps; inf: ungoverned, the thesis' behaviour)."""
+
+    @property
+    def frame_text(self) -> str:
+        """The formation frame when not the default (governed master heading), for ids and tables."""
+        parts = [] if self.formation_heading == "master" else [self.formation_heading]
+        if self.formation_turn_rate_deg_s is not None:
+            parts.append(f"turn{_fmt_num(self.formation_turn_rate_deg_s)}")
+        return "+".join(parts)
 
     @property
     def mission_name(self) -> str:
@@ -206,7 +220,7 @@ class FlightSpec:
             f"{law}-{self.estimator}-{self.mission_name}-p{_fmt_num(self.period_s)}"
             f"-loss{_fmt_num(self.loss)}-lat{_fmt_num(self.latency_s)}+{_fmt_num(self.jitter_s)}"
             f"-n{self.followers}-s{self.seed}"
-        )
+        ) + (f"-frame_{self.frame_text}" if self.frame_text else "")
         return re.sub(r"[^A-Za-z0-9_.=,+\[\]-]+", "_", text)
 
     def describe(self) -> dict[str, Any]:
@@ -225,6 +239,10 @@ class FlightSpec:
             "latency_s": self.latency_s,
             "jitter_s": self.jitter_s,
             "seed": self.seed,
+            "formation_heading": self.formation_heading,
+            "formation_turn_rate_deg_s": (
+                math.nan if self.formation_turn_rate_deg_s is None else self.formation_turn_rate_deg_s
+            ),
         }
 
     def settings(self, **overrides: Any) -> runner.RunSettings:
@@ -243,6 +261,8 @@ class FlightSpec:
             "loss": self.loss,
             "seed": self.seed,
             "live": False,
+            "formation_heading": self.formation_heading,
+            "formation_turn_rate_deg_s": self.formation_turn_rate_deg_s,
         }
         if self.params:
             if not runner_takes_controller_params():
@@ -424,6 +444,8 @@ def build_matrix(
         net: tuple[float, float] = base_net,
         n: int = followers,
         params: Mapping[str, float] | None = None,
+        heading: str = "master",
+        turn_rate_deg_s: float | None = None,
     ) -> None:
         if e is None or e not in allowed_estimators(c, es):
             return
@@ -438,6 +460,8 @@ def build_matrix(
             followers=n,
             params=normalize_params(c, params or {}),
             seed=seed,
+            formation_heading=heading,
+            formation_turn_rate_deg_s=turn_rate_deg_s,
         )
         out.setdefault(spec.flight_id, spec)
 
@@ -497,6 +521,10 @@ def build_matrix(
         law = DEFAULT_LAW if DEFAULT_LAW in cs else cs[0]
         for m in ms:
             add(law, primary_estimator(law, es), m, fine, n=max(MISSION_FOLLOWERS, followers))
+        for m in ms:  # G: the formation frame's other headings, and the ungoverned frame beside the governed
+            for heading, rate in (("track", None), ("fixed", None), ("master", math.inf)):
+                add(law, primary_estimator(law, es), m, fine, n=max(MISSION_FOLLOWERS, followers),
+                    heading=heading, turn_rate_deg_s=rate)  # fmt: skip
     return list(out.values())
 
 
@@ -589,6 +617,8 @@ FOLLOWER_METRICS: tuple[str, ...] = (
     "p95_error_m",
     "max_error_m",
     "rms_error_h_m",
+    "rms_error_frame_m",
+    "max_error_frame_m",
     "belief_rms_error_m",
     "time_to_settle_s",
     "min_separation_m",
@@ -624,7 +654,8 @@ def _flight_row(
         values = frame[col].to_numpy(float)
         return float(how(values))
 
-    for col in ("rms_error_m", "p95_error_m", "max_error_m", "rms_error_h_m", "belief_rms_error_m"):
+    for col in ("rms_error_m", "p95_error_m", "max_error_m", "rms_error_h_m", "belief_rms_error_m",
+                "rms_error_frame_m", "max_error_frame_m"):  # fmt: skip
         row[col] = worst(col, np.nanmax)
     row["time_to_settle_s"] = worst("time_to_settle_s", np.max)  # NaN (never settled) propagates
     row["min_separation_m"] = worst("min_separation_m", np.nanmin)
@@ -1049,10 +1080,14 @@ def mission_report(rows: pd.DataFrame, followers: int = MISSION_FOLLOWERS) -> pd
             reasons.append(
                 f"slot accel {r['slot_accel_max_m_s2']:.1f} m/s² > {COPTER_ACCEL_LIMIT_M_S2:g} m/s²"
             )
+        rate = r.get("formation_turn_rate_deg_s", math.nan)
         out.append(
             {
                 "mission": r["mission"],
                 "estimator": r["estimator"],
+                "frame": f"{r.get('formation_heading', 'master')}"
+                + ("" if not isinstance(rate, float) or math.isnan(rate) else f", turn ≤ {rate:g}°/s"),
+                "rms_error_frame_m": r.get("rms_error_frame_m", math.nan),
                 "p95_error_m": r["p95_error_m"],
                 "rms_error_m": r["rms_error_m"],
                 "max_error_m": r["max_error_m"],
@@ -1119,9 +1154,10 @@ def markdown_report(
                 mr,
                 (
                     ("mission", "mission", "s"),
-                    ("estimator", "estimator", "s"),
+                    ("frame", "formation frame", "s"),
                     ("p95_error_m", "p95 m", ".2f"),
                     ("rms_error_m", "RMS m", ".2f"),
+                    ("rms_error_frame_m", "RMS vs frame m", ".2f"),
                     ("max_error_m", "max m", ".2f"),
                     ("slot_speed_max_m_s", "slot speed max m/s", ".1f"),
                     ("slot_accel_max_m_s2", "slot accel max m/s²", ".1f"),

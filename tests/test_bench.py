@@ -56,6 +56,12 @@ def test_default_matrix_is_pruned_and_follows_the_documented_blocks() -> None:
 
     assert {s.mission for s in three} == set(missions.shipped_missions())
     assert {s.controller for s in three} == {"ffpid"}
+    # block G: each mission again with the frame on the course, north-up, and ungoverned
+    frames = {(s.mission, s.formation_heading, s.formation_turn_rate_deg_s) for s in three}
+    for mission in missions.shipped_missions():
+        for frame in (("master", None), ("track", None), ("fixed", None), ("master", math.inf)):
+            assert (mission, *frame) in frames
+    assert len({s.flight_id for s in three}) == 4 * len(missions.shipped_missions())
 
 
 def test_prediction_sweeps_use_the_thesis_conditions_and_drop_default_values() -> None:
@@ -82,8 +88,8 @@ def test_selection_restricts_axes_and_bases_fall_back_to_selected_values() -> No
     assert {s.period_s for s in specs} == {0.2, 0.5}
     assert {s.loss for s in specs} == {0.1}  # the only selected loss is the base
     assert {s.controller for s in specs} == {"ffpid"}
-    mission_flights = [s for s in specs if s.followers == 3]
-    assert [s.period_s for s in mission_flights] == [0.2]  # fine period falls back to the first selected
+    mission_flights = [s for s in specs if s.followers == 3]  # blocks F and G
+    assert {s.period_s for s in mission_flights} == {0.2}  # fine period falls back to the first selected
 
 
 def test_thesis_law_without_an_allowed_estimator_is_not_flown() -> None:
