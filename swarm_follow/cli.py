@@ -509,11 +509,18 @@ def report(
     run_dir: Annotated[Path, typer.Argument(help="A run folder (runs/<time>_<name>).")],
     compare: Annotated[list[Path] | None, typer.Option(help="Overlay these runs' errors too.")] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder (default RUN_DIR/report).")] = None,
+    budget: Annotated[
+        bool, typer.Option(help="Print where each follower's error comes from; write RUN_DIR/budget.json.")
+    ] = False,
 ) -> None:
     """Plots, an HTML/Markdown page and a KML of a run; --compare overlays several runs."""
     from swarm_follow.report import report_command
 
     try:
+        if budget:
+            from swarm_follow.budget import budget_command
+
+            raise typer.Exit(budget_command(run_dir))
         code = report_command(run_dir, compare or [], out)
     except ValueError as exc:
         fail(str(exc))
