@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 try:  # typer ≥ 0.16 vendors click
     from typer._click.exceptions import ClickException
 except ImportError:  # pragma: no cover - older typer
-    from click.exceptions import ClickException  # type: ignore[no-redef]
+    from click.exceptions import ClickException  # type: ignore[no-redef,assignment,unused-ignore]
 
 app = typer.Typer(
     name="swarm-follow",

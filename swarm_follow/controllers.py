@@ -47,8 +47,8 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from swarm_follow.design import THESIS_GAINS_D, THESIS_GAINS_NE, default_gains
 from swarm_follow.estimation import MasterEstimate
+from swarm_follow.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE
 
 __all__ = [
     "CONTROLLERS",
@@ -493,7 +493,7 @@ class FfPidController(_VelocityLaw):
     loop delay and the autopilot's jerk-limit ramp (default :func:`swarm_follow.design.shaping_lead_s`,
     0.55 s); the error stays against the slot *now*, since leading it would leave a steady offset of
     ``v·lead`` ahead of the slot. Gains default to
-    :func:`swarm_follow.design.default_gains` (derived for crossover 0.15 Hz, 60° phase margin).
+    :data:`swarm_follow.gains.DEFAULT_GAINS` (derived for crossover 0.15 Hz, 60° phase margin).
     The integral zone (1 m by default) keeps transients (turn entries, joins) from charging the integral,
     which otherwise releases as a slow 0.5 m tail; it still removes biases up to ``kp·i_zone`` ≈ 1 m/s
     (a velocity-gain error, wind), and ``i_limit_m_s`` caps its authority at 2 m/s.
@@ -531,7 +531,7 @@ class FfPidController(_VelocityLaw):
         if accel_command not in (0, 1):
             raise ControlError(f"{self.name}: accel_command must be 0 or 1, got {accel_command}")
         self.accel_command = bool(accel_command)
-        g = default_gains()
+        g = DEFAULT_GAINS
         if self.accel_command:
             g = replace(g, accel_ff_h_s=0.0, accel_ff_v_s=0.0, lead_s=0.0)
 

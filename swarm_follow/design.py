@@ -56,6 +56,8 @@ import control as ct
 import numpy as np
 from scipy.optimize import least_squares
 
+from swarm_follow.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE, AxisGains, FfpidGains
+
 __all__ = [
     "DEFAULT_CROSSOVER_HZ",
     "DEFAULT_INTEGRAL_RATIO",
@@ -117,27 +119,6 @@ DEFAULT_SAMPLE_PERIOD_S = 0.1
 DEFAULT_CROSSOVER_HZ = 0.15
 DEFAULT_PHASE_MARGIN_DEG = 60.0
 DEFAULT_INTEGRAL_RATIO = 0.1
-
-
-@dataclass(frozen=True)
-class AxisGains:
-    """PID gains of one axis: ``u = kp·e + ki∫e + kd·ė`` (1/s, 1/s², dimensionless)."""
-
-    kp: float
-    ki: float
-    kd: float
-
-
-@dataclass(frozen=True)
-class FfpidGains:
-    """Gains of the ``ffpid`` law: horizontal (N and E) and vertical (D) axes, and the lag inversion."""
-
-    ne: AxisGains
-    d: AxisGains
-    accel_ff_h_s: float
-    accel_ff_v_s: float
-    lead_s: float = 0.0
-    """Feed-forward lead (:func:`shaping_lead_s`): ``v_ff = v_slot + (accel_ff + lead)·a_slot``."""
 
 
 @dataclass(frozen=True)
@@ -301,24 +282,10 @@ def design_default_gains(
     )
 
 
-# Cached output of design_default_gains() (tests/test_design.py checks they agree), so importing the
-# controllers does not run a design.
-_DEFAULT_GAINS = FfpidGains(
-    ne=AxisGains(kp=1.001493, ki=0.09438845, kd=0.2722008),
-    d=AxisGains(kp=0.9845853, ki=0.09279498, kd=0.1778232),
-    accel_ff_h_s=0.42,
-    accel_ff_v_s=0.33,
-    lead_s=0.52,
-)
-
-
 def default_gains() -> FfpidGains:
-    """The gains the ``ffpid`` controller uses by default (the default models' design, cached)."""
-    return _DEFAULT_GAINS
-
-
-THESIS_GAINS_NE = AxisGains(kp=0.2, ki=0.0, kd=0.29)
-THESIS_GAINS_D = AxisGains(kp=0.15, ki=0.0, kd=0.15)
+    """The gains the ``ffpid`` controller uses by default (the default models' design, written out in
+    :data:`swarm_follow.gains.DEFAULT_GAINS`)."""
+    return DEFAULT_GAINS
 
 
 def thesis_pid_margins(

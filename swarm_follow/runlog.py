@@ -42,10 +42,12 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where a log is read, not by a node that only writes one
+    import pandas as pd
 
 from swarm_follow import metrics
 
@@ -416,6 +418,8 @@ class RunLogError(ValueError):
 
 
 def _read_csv(path: Path) -> pd.DataFrame:
+    import pandas as pd
+
     try:
         return pd.read_csv(path, keep_default_na=True, dtype={"phase": "string", "safety_state": "string"})
     except pd.errors.EmptyDataError:
@@ -567,6 +571,8 @@ def summarize_run(
 
 
 def thesis_table(master: pd.DataFrame, follower: pd.DataFrame, *, mission_only: bool = True) -> pd.DataFrame:
+    import pandas as pd
+
     """The thesis' columns for one follower, a row per follower log row.
 
     ``Tiempo`` ms since the master's mission start (or the first row), ``Distancia`` 3-D follower–master

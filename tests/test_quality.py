@@ -30,3 +30,10 @@ def test_ruff(args: list[str]) -> None:
 def test_mypy() -> None:
     proc = subprocess.run([_tool("mypy"), "swarm_follow"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_import_contracts() -> None:
+    """import-linter (pyproject's [tool.importlinter]): the pure core imports no asyncio, socket, pymavlink,
+    python-control, matplotlib, pandas or textual; the nodes import neither the GCS, the bench nor the design."""
+    proc = subprocess.run([_tool("lint-imports")], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -27,7 +27,6 @@ import numpy as np
 
 from swarm_follow import controllers, estimation, formation_frame, formations, safety, wire
 from swarm_follow.clock import Ticker
-from swarm_follow.gcs.model import SeqStats
 from swarm_follow.geo import LocalFrame
 from swarm_follow.nodes.common import (
     NodeIO,
@@ -40,6 +39,7 @@ from swarm_follow.nodes.common import (
     request_telemetry,
     sysid_of,
 )
+from swarm_follow.rxstats import SeqStats
 
 log = logging.getLogger("swarm_follow.follower")
 
