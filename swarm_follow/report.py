@@ -435,6 +435,8 @@ _TABLE = (
     ("p95_error_m", "p95 m", "{:.2f}"),
     ("max_error_m", "max m", "{:.2f}"),
     ("rms_error_h_m", "RMS horiz. m", "{:.2f}"),
+    ("rms_error_frame_m", "RMS vs frame m", "{:.2f}"),
+    ("max_error_frame_m", "max vs frame m", "{:.2f}"),
     ("belief_rms_error_m", "belief RMS m", "{:.2f}"),
     ("min_separation_m", "min sep. m", "{:.1f}"),
     ("min_separation_with", "closest to", "{}"),
@@ -457,6 +459,21 @@ def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> tuple[list[str], l
     """Header and rows of the summary table (one row per follower; ``–`` for missing values)."""
     header = ["follower", *(title for _, title, _ in _TABLE)]
     rows = [[str(name), *(_cell(s.get(key), fmt) for key, _, fmt in _TABLE)] for name, s in summary.items()]
+    return header, rows
+
+
+def turn_table(summary_json: Any) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the formation's turns (``summary.json``'s ``turns``; none when absent)."""
+    turns = summary_json.get("turns") if isinstance(summary_json, dict) else None
+    header = ["began s into the mission", "turning s", "re-formed after s", "min separation m"]
+    if not isinstance(turns, list):
+        return header, []
+    rows = [
+        [_cell(t.get("start_s"), "{:.1f}"), _cell(t.get("turn_s"), "{:.1f}"), _cell(t.get("reform_s"), "{:.1f}"),
+         _cell(t.get("min_separation_m"), "{:.1f}")]
+        for t in turns
+        if isinstance(t, dict)
+    ]  # fmt: skip
     return header, rows
 
 
@@ -555,6 +572,9 @@ def make_report(
         "",
         markdown_table(header, rows) if rows else "(no metrics)\n",
     ]
+    turn_header, turn_rows = turn_table(data.run.summary)
+    if turn_rows:
+        md += ["## Formation turns", "", markdown_table(turn_header, turn_rows)]
     if settings_rows:
         md += ["## Settings", "", markdown_table(["setting", "value"], settings_rows)]
     for name in PLOT_NAMES:
@@ -565,6 +585,8 @@ def make_report(
 
     body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(intro)}</p>", "<h2>Summary</h2>"]
     body.append(html_table(header, rows) if rows else "<p>(no metrics)</p>")
+    if turn_rows:
+        body += ["<h2>Formation turns</h2>", html_table(turn_header, turn_rows)]
     if settings_rows:
         body += ["<h2>Settings</h2>", html_table(["setting", "value"], settings_rows)]
     for name in PLOT_NAMES:

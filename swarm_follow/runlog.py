@@ -640,8 +640,9 @@ def write_thesis_csv(
 
 
 def summarize_turns(run: Run) -> list[dict[str, float]]:
-    """The formation's turns during the mission (:func:`metrics.formation_turns`): when the frame turned, how
-    long the swarm took to re-form within 1 m of the frame's slots, and the closest approach meanwhile."""
+    """The formation's turns during the mission (:func:`metrics.formation_turns`): when the frame turned
+    (``start_s``/``end_s`` since the mission's start), how long the swarm took to re-form within 1 m of the
+    frame's slots, and the closest approach meanwhile."""
     if run.master is None or not run.followers:
         return []
     interval = run.mission_interval_s()
@@ -669,7 +670,11 @@ def summarize_turns(run: Run) -> list[dict[str, float]]:
         if rate_log is None:
             rate_log = (ft, w["frame_heading_rate_rad_s"].to_numpy(dtype=float))
     assert rate_log is not None
-    return metrics.formation_turns(rate_log[0], rate_log[1], errors, tracks)
+    turns = metrics.formation_turns(rate_log[0], rate_log[1], errors, tracks)
+    for turn in turns:  # times since the mission's start, as the rest of the summary reads
+        turn["start_s"] -= start_s
+        turn["end_s"] -= start_s
+    return turns
 
 
 def write_run_outputs(run_dir: str | Path, settings: Mapping[str, Any] | None = None) -> dict[str, Any]:

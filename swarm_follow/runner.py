@@ -268,7 +268,7 @@ def format_summary(
         )
     for turn in turns or []:
         lines.append(
-            f"formation turn at {turn['start_s']:.0f} s: turned {turn['turn_s']:.1f} s, re-formed "
+            f"formation turn at {turn['start_s']:.0f} s into the mission: turned {turn['turn_s']:.1f} s, re-formed "
             f"{turn['reform_s']:.1f} s after it began, min separation {turn['min_separation_m']:.1f} m"
         )
     return "\n".join(lines)

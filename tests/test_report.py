@@ -240,3 +240,16 @@ def test_run_without_mission_phase_and_with_an_empty_follower_log(run_dir: Path,
     assert (
         "no mission phase logged" in files.markdown.read_text() and "(no metrics)" in files.html.read_text()
     )
+
+
+def test_turn_table_lists_the_formation_turns_of_summary_json() -> None:
+    from swarm_follow.report import turn_table
+
+    summary = {
+        "turns": [
+            {"start_s": 12.04, "end_s": 30.0, "turn_s": 17.96, "reform_s": 21.5, "min_separation_m": 49.9}
+        ]
+    }
+    header, rows = turn_table(summary)
+    assert rows == [["12.0", "18.0", "21.5", "49.9"]] and len(header) == 4
+    assert turn_table({"followers": {}})[1] == [] and turn_table(None)[1] == []
