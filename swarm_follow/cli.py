@@ -125,10 +125,24 @@ def _params(option: str, pairs: list[str] | None) -> dict[str, float]:
 KEY_FILE_ENV = "SWARM_FOLLOW_KEY_FILE"
 """Environment variable naming the pre-shared key file when ``--key-file`` is not given."""
 
+Insecure = Annotated[
+    bool,
+    typer.Option(help="Allow unauthenticated broadcasts off loopback (anyone on the network can steer)."),
+]
+StateDir = Annotated[
+    Path | None,
+    typer.Option(help="Replay-protection state (stamps sent, accepted), default KEY_FILE.state/."),
+]
+
+
+def _key_path(key_file: Path | None) -> Path | None:
+    if key_file is None and os.environ.get(KEY_FILE_ENV):
+        return Path(os.environ[KEY_FILE_ENV])
+    return key_file
+
 
 def _load_key(key_file: Path | None) -> bytes | None:
-    if key_file is None and os.environ.get(KEY_FILE_ENV):
-        key_file = Path(os.environ[KEY_FILE_ENV])
+    key_file = _key_path(key_file)
     if key_file is None:
         return None
     from swarm_follow import wire
@@ -137,6 +151,39 @@ def _load_key(key_file: Path | None) -> bytes | None:
         return wire.load_key(key_file)
     except (OSError, ValueError) as exc:
         fail(f"key file {key_file}: {exc}")
+
+
+def _require_key_off_loopback(key: bytes | None, broadcast: str, insecure: bool, command: str) -> None:
+    """Unauthenticated broadcasts are for simulations on loopback; anywhere else they need ``--insecure``."""
+    if key is not None:
+        return
+    from swarm_follow import transport
+
+    address = transport.parse_endpoint(broadcast)[0]
+    if address.startswith("127."):
+        print(f"swarm-follow {command}: state broadcasts unauthenticated (simulation on loopback {broadcast}; "
+              "give --key-file to sign them)", file=sys.stderr)  # fmt: skip
+    elif insecure:
+        print(f"swarm-follow {command}: WARNING: unauthenticated broadcasts on {broadcast} (--insecure): anyone "
+              "on that network can steer the swarm", file=sys.stderr)  # fmt: skip
+    else:
+        fail(f"no key: state broadcasts on {broadcast} would be unauthenticated and anyone on that network could "
+             "steer the swarm; give --key-file (or $SWARM_FOLLOW_KEY_FILE), or --insecure")  # fmt: skip
+
+
+def _state_dir(key_file: Path | None, state_dir: Path | None, key: bytes | None) -> Path | None:
+    """The replay-protection state folder of a keyed node (checked writable now, before anything starts)."""
+    if key is None:
+        return None
+    from swarm_follow.freshness import FreshnessError, check_state_dir
+
+    key_path = _key_path(key_file)
+    folder = state_dir if state_dir is not None else Path(f"{key_path}.state")
+    try:
+        check_state_dir(folder)
+    except FreshnessError as exc:
+        fail(f"{exc} (--state-dir)")
+    return folder
 
 
 # ---------------------------------------------------------------------------------------------------- run
@@ -171,6 +218,7 @@ def run(
     sitl_binary: Annotated[Path | None, typer.Option(help="ArduPilot arducopter binary (ardupilot).")] = None,
     quiet: Annotated[bool, typer.Option(help="No live status view.")] = False,
     gcs: Annotated[bool, typer.Option(help="Show the ground station as the live view.")] = False,
+    insecure: Insecure = False,
     master_timeout: MasterTimeout = None,
     lost_action: LostAction = "land",
     lost_action_after: LostActionAfter = 10.0,
@@ -196,6 +244,11 @@ def run(
         fail(f"--backend must be embedded or ardupilot, got {backend!r}")
     if not 1024 <= base_port <= 65535 - 10 * (followers + 1):
         fail(f"--base-port {base_port} leaves no room for {followers + 1} vehicles")
+    key = _load_key(key_file)
+    try:
+        _require_key_off_loopback(key, broadcast, insecure, "run")
+    except ValueError as exc:
+        fail(f"--broadcast: {exc}")
     settings = runner.RunSettings(
         formation=formation,
         followers=followers,
@@ -207,7 +260,8 @@ def run(
         backend=backend,
         speedup=speedup,
         log_root=log_dir,
-        key=_load_key(key_file),
+        key=key,
+        insecure=insecure,
         broadcast=broadcast,
         base_port=base_port,
         takeoff_alt_m=takeoff_alt,
@@ -250,6 +304,8 @@ def node_master(
     key_file: Annotated[
         Path | None, typer.Option(help="Pre-shared key to tag broadcasts (or $SWARM_FOLLOW_KEY_FILE).")
     ] = None,
+    state_dir: StateDir = None,
+    insecure: Insecure = False,
 ) -> None:
     """Publish the master's state (and fly it, with --mission)."""
     from swarm_follow import missions, transport
@@ -273,9 +329,12 @@ def node_master(
     config = MasterConfig(
         period_s=period, mission=flight, takeoff_alt_m=takeoff_alt, expected_followers=followers
     )
+    key = _load_key(key_file)
+    _require_key_off_loopback(key, broadcast, insecure, "node master")
     options = ProcessOptions(
-        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=_load_key(key_file)
-    )
+        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
+        state_dir=_state_dir(key_file, state_dir, key),
+    )  # fmt: skip
     raise typer.Exit(run_node_process("master", options, config))
 
 
@@ -316,6 +375,8 @@ def node_follower(
     key_file: Annotated[
         Path | None, typer.Option(help="Pre-shared key to check broadcasts (or $SWARM_FOLLOW_KEY_FILE).")
     ] = None,
+    state_dir: StateDir = None,
+    insecure: Insecure = False,
 ) -> None:
     """Hold a formation slot around the master."""
     from swarm_follow import transport
@@ -362,9 +423,12 @@ def node_follower(
         FollowerNode.check_config(config)
     except ValueError as exc:
         fail(str(exc))
+    key = _load_key(key_file)
+    _require_key_off_loopback(key, broadcast, insecure, "node follower")
     options = ProcessOptions(
-        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=_load_key(key_file)
-    )
+        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
+        state_dir=_state_dir(key_file, state_dir, key),
+    )  # fmt: skip
     raise typer.Exit(run_node_process("follower", options, config))
 
 

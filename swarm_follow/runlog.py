@@ -162,6 +162,7 @@ FOLLOWER_COLUMNS: tuple[Column, ...] = (
     _C("packets_received", "", "master packets received so far"),
     _C("packets_rejected", "", "packets rejected so far (auth, stale, duplicate, malformed)"),
     _C("packets_lost", "", "packets missing from the sequence so far"),
+    _C("sysid_collisions", "", "sysids heard in two roles so far (two vehicles sharing one MAV_SYSID)"),
     _C("commands_sent", "", "setpoints sent to the vehicle so far"),
     _C("nearest_vehicle_m", "m", "distance to the nearest other vehicle this follower knows of"),
 )
@@ -542,7 +543,13 @@ def summarize_run(
         s["min_separation_t_s"] = sep_t
         s["mission_start_s"] = start_s
         s["mission_end_s"] = end_s
-        for counter in ("packets_received", "packets_rejected", "packets_lost", "commands_sent"):
+        for counter in (
+            "packets_received",
+            "packets_rejected",
+            "packets_lost",
+            "sysid_collisions",
+            "commands_sent",
+        ):
             if counter in w and w[counter].notna().any():
                 s[counter] = int(w[counter].dropna().iloc[-1])
         if "master_age_s" in w and w["master_age_s"].notna().any():

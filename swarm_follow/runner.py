@@ -72,6 +72,8 @@ class RunSettings:
     speedup: float = 1.0
     log_root: Path = Path("runs")
     key: bytes | None = None
+    insecure: bool = False
+    """Unauthenticated broadcasts allowed off loopback (the nodes' ``--insecure``)."""
     broadcast: str = transport.DEFAULT_SIM_BROADCAST
     base_port: int = 5760
     takeoff_alt_m: float = 20.0
@@ -564,6 +566,8 @@ class RealtimeRun:
             key_path.write_text(s.key.hex())
             key_path.chmod(0o600)
             key_args = ["--key-file", str(key_path)]
+        elif s.insecure:
+            key_args = ["--insecure"]
         master_argv = [
             "node",
             "master",

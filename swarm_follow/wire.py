@@ -5,14 +5,14 @@ Pure code: no sockets, no clocks. :func:`encode` turns a validated :class:`State
 :class:`PacketFilter` is the small stateful check a receiver applies after decoding (duplicates, replays,
 age).
 
-Byte layout (version 1, little-endian ``struct`` format ``<2sBBBBBB I I Q i i 9f H H``)
+Byte layout (version 3, little-endian ``struct`` format ``<2sBBBBBB I I Q i i 9f H H``)
 -------------------------------------------------------------------------------------------
 
 ======  ====  =======  ======================  ===========================================================
 offset  size  type     field                   unit / meaning
 ======  ====  =======  ======================  ===========================================================
 0       2     bytes    magic                   ``b"SF"``
-2       1     uint8    version                 ``2``
+2       1     uint8    version                 ``3`` (:data:`VERSION`; any other is rejected)
 3       1     uint8    header_flags            bit 0 = tagged (a 16-byte HMAC tag follows the body);
                                                bits 1..7 reserved, must be 0
 4       1     uint8    role                    1 = master, 2 = follower (:class:`Role`)
@@ -21,7 +21,9 @@ offset  size  type     field                   unit / meaning
 7       1     uint8    reserved                must be 0
 8       4     uint32   seq                     sender's packet counter (+1 per packet)
 12      4     uint32   time_boot_ms            ms, the sender *vehicle's* boot clock
-16      8     uint64   utc_us                  µs since the Unix epoch, the sender's wall clock
+16      8     uint64   utc_us                  µs since the Unix epoch: the sender's freshness stamp,
+                                               its UTC clock but strictly above every stamp it sent
+                                               before, across restarts (:mod:`~swarm_follow.freshness`)
 24      4     int32    lat_e7                  1e-7 deg, |lat_e7| ≤ 900000000
 28      4     int32    lon_e7                  1e-7 deg, |lon_e7| ≤ 1800000000
 32      4     float32  alt_rel_m               m above home (positive up)
@@ -55,7 +57,13 @@ Authentication: with a key (≥ 16 bytes, e.g. from :func:`load_key`) :func:`enc
 appends a 16-byte truncated HMAC-SHA256 over header + body. :func:`decode` with a key requires and verifies
 the tag (constant-time compare); ``require_tag=False`` accepts untagged packets too (rollout), but a tagged
 packet is always verified, and a tagged packet without a key is rejected. The tag proves origin and
-integrity, not freshness: replays are :class:`PacketFilter`'s job.
+integrity; freshness comes from the tagged ``utc_us`` stamp: a receiver accepts a tagged packet only if
+its stamp is newer than the last accepted from that ``(sysid, role)``, across restarts of either side
+(:class:`PacketFilter` in stamped mode, as MAVLink 2 signing does with its 48-bit timestamp).
+
+Version history: 1 the first layout; 2 ``rx_rate_hz``/``rx_loss_pct`` in the last two bytes; 3 the same
+layout, with ``utc_us`` a freshness stamp that never goes backwards for a key's lifetime (a version-2
+sender's wall clock could, after a restart). Versions are not mixed: a receiver rejects any other.
 """
 
 from __future__ import annotations
@@ -65,11 +73,11 @@ import hmac
 import math
 import os
 import secrets
+import stat
 import string
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
-from pathlib import Path
 
 __all__ = [
     "FLOAT_LIMITS",
@@ -93,10 +101,13 @@ __all__ = [
 ]
 
 MAGIC = b"SF"
-VERSION = 2
-"""Version 2 gave the last two bytes (reserved in version 1) to ``rx_rate_hz``/``rx_loss_pct``."""
+VERSION = 3
+"""Version 2 gave the last two bytes (reserved in version 1) to ``rx_rate_hz``/``rx_loss_pct``; version 3
+(same layout) made ``utc_us`` the sender's freshness stamp, strictly increasing across restarts."""
 TAG_SIZE = 16
 MIN_KEY_SIZE = 16
+MAX_KEY_FILE_BYTES = 4096
+"""A key file larger than this (4 KiB) is refused."""
 SLOT_NONE = 255
 RX_LOSS_UNKNOWN = 255
 """``rx_loss_pct`` of a packet whose sender has no loss figure (a master, or too few packets yet)."""
@@ -439,12 +450,24 @@ def new_key() -> bytes:
 def load_key(path: str | os.PathLike[str]) -> bytes:
     """Read a shared key file: hex text (whitespace ignored) or, if not hex, the raw bytes; ≥ 16 bytes.
 
-    Raises :class:`KeyFileError` for a missing/unreadable file or a key shorter than 16 bytes.
+    Raises :class:`KeyFileError` for a missing/unreadable file, anything but a regular file (a FIFO would
+    block, ``/dev/zero`` never end), a file over :data:`MAX_KEY_FILE_BYTES` or a key shorter than 16 bytes.
     """
+    name = os.fspath(path)
     try:
-        raw = Path(path).read_bytes()
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise KeyFileError(f"key file {name!r} is not a regular file")
+        if info.st_size > MAX_KEY_FILE_BYTES:
+            raise KeyFileError(
+                f"key file {name!r} is {info.st_size} bytes; at most {MAX_KEY_FILE_BYTES} allowed"
+            )
+        with open(path, "rb") as handle:
+            raw = handle.read(MAX_KEY_FILE_BYTES + 1)
     except OSError as exc:
-        raise KeyFileError(f"cannot read key file {os.fspath(path)!r}: {exc.strerror or exc}") from None
+        raise KeyFileError(f"cannot read key file {name!r}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_KEY_FILE_BYTES:  # grew after the stat
+        raise KeyFileError(f"key file {name!r} is over {MAX_KEY_FILE_BYTES} bytes")
     text = b"".join(raw.split())
     hexdigits = string.hexdigits.encode()
     if text and len(text) % 2 == 0 and all(c in hexdigits for c in text):
@@ -463,13 +486,22 @@ def load_key(path: str | os.PathLike[str]) -> bytes:
 
 @dataclass(frozen=True)
 class Verdict:
-    """Result of :meth:`PacketFilter.check`; truthy when accepted. ``reason`` is a counter name."""
+    """Result of :meth:`PacketFilter.check`; truthy when accepted. ``reason`` is a counter name.
+
+    ``collision`` is True on the first packet that shows a sysid in a second role (two vehicles with one
+    MAVLink system id, e.g. a second copter left on the default ``MAV_SYSID`` 1): report it.
+    """
 
     accepted: bool
     reason: str
+    collision: bool = False
 
     def __bool__(self) -> bool:
         return self.accepted
+
+
+SenderKey = tuple[int, int]
+"""A sender as :class:`PacketFilter` tracks it: ``(sysid, role)``."""
 
 
 @dataclass
@@ -477,49 +509,77 @@ class _SenderState:
     seq: int
     time_boot_ms: int
     last_accept_us: int | None
+    stamp_us: int
+    """The last accepted packet's ``utc_us`` (the freshness stamp in stamped mode)."""
 
 
 ACCEPT_REASONS = ("accepted", "new_sender", "restart")
 REJECT_REASONS = ("duplicate", "out_of_order", "replay", "time_backwards", "too_old", "from_future")
 
+STREAM_WINDOW_S = 10.0
+"""Stamped mode: a sender neither heard nor remembered is accepted only if its stamp is within this many
+seconds of the receiver's clock; every sender's stamp may lead the receiver's clock by at most this much."""
+
 
 class PacketFilter:
     """Per-sender freshness filter: duplicates, replays, reordering, restarts and age.
 
+    Senders are told apart by ``(sysid, role)``: a master and a follower that share a sysid (a sysid
+    collision) each keep their own history, so neither locks the other out; the first packet that shows a
+    sysid in a second role is flagged (``Verdict.collision``, :attr:`collisions`).
+
+    **Stamped mode** (``stamped=True``, for authenticated traffic: the tag makes ``utc_us`` unforgeable).
+    Every sender's ``utc_us`` is its freshness stamp, strictly increasing for the key's whole lifetime,
+    across node restarts and vehicle reboots (see :mod:`swarm_follow.freshness`; MAVLink 2 signing's
+    timestamp rule). A packet is accepted only if its stamp is newer than the last one accepted from that
+    sender; there is no restart exemption. Per sender, with ``back_us`` = last accepted stamp − packet's:
+
+    * ``back_us == 0`` is a ``duplicate``; ``0 < back_us ≤ reorder_window_s`` ``out_of_order`` (a late
+      datagram, older than what the receiver has: dropped); beyond that a ``replay``;
+    * a packet stamped more than ``stream_window_s`` ahead of the receiver's clock ``now_utc_us`` is
+      ``from_future``;
+    * a sender with no history (neither heard nor in ``remembered``) is accepted (``new_sender``) only if
+      its stamp is within ``stream_window_s`` of ``now_utc_us``; older is ``too_old``. With the receiver's
+      memory persisted across its own restarts (``remembered``), a recording is refused however long ago
+      it was made; without it, replays are refused once they are ``stream_window_s`` old.
+
+    The tolerance is therefore: none for a sender already heard (strictly newer only), ± ``stream_window_s``
+    (default :data:`STREAM_WINDOW_S`, 10 s) of clock agreement for a sender never heard.
+
+    **Legacy mode** (``stamped=False``, unauthenticated traffic, where anyone can forge any field anyway).
     An honest sender's ``seq`` rises by one per packet and its ``time_boot_ms`` (the vehicle clock) never
     goes backwards, except when the node process restarts (seq starts again, vehicle time moves on) or the
-    vehicle reboots (vehicle time starts again, after seconds of silence). Rules, per sender ``sysid``,
+    vehicle reboots (vehicle time starts again, after seconds of silence). Rules, per sender,
     after the optional age check, with ``back_ms`` = last accepted ``time_boot_ms`` − packet's:
 
     * the first packet of a sender is accepted (``new_sender``);
     * ``seq == last`` is a ``duplicate``;
     * vehicle clock went back (``back_ms > boot_jitter_ms``):
       - a *vehicle reboot*, accepted and re-based (``restart``), if ``back_ms > restart_boot_drop_ms`` and
-        no packet of the sender has been accepted for ``restart_silence_s`` (measured on ``now_utc_us``; a
-        recorded packet replayed while the real sender is still talking is not taken for a reboot, and a
-        sender that kept talking through its vehicle's reboot is re-based after that much rejection);
+        no packet of the sender has been accepted for ``restart_silence_s`` (measured on ``now_utc_us``);
       - else, with ``seq < last``: ``out_of_order`` within ``reorder_window`` of the last seq (a late
         packet, older than what the receiver has), ``replay`` beyond it;
-      - else (``seq > last`` with an older vehicle time: e.g. an earlier run's packets replayed after a
-        process restart) ``time_backwards``;
+      - else (``seq > last`` with an older vehicle time) ``time_backwards``;
     * ``seq > last`` is accepted (``accepted``); gaps (lost packets) are fine;
-    * ``seq < last`` with a *newer* vehicle time is a node process restart (``restart``: a replay of an
-      old packet cannot carry a newer vehicle time); with the same vehicle time it is ``out_of_order`` or
-      ``replay`` as above.
+    * ``seq < last`` with a *newer* vehicle time is a node process restart (``restart``); with the same
+      vehicle time it is ``out_of_order`` or ``replay`` as above.
 
-    Age (``max_age_s``, None = off, since sender and receiver wall clocks may not be synchronised):
-    ``now_utc_us - packet.utc_us > max_age_s`` is ``too_old``; a packet stamped more than
-    ``max_future_s`` ahead of ``now_utc_us`` is ``from_future``. Rejected packets never change the state.
-    Without synchronised clocks a replay of a *previous boot's* traffic after a silence cannot be told
-    from a reboot; enable ``max_age_s`` (GPS-synchronised clocks) to close that. uint32 ``seq``
-    wrap-around (2.7 years at 50 Hz) is not handled.
+    Age (``max_age_s``, None = off): ``now_utc_us - packet.utc_us > max_age_s`` is ``too_old``; a packet
+    stamped more than ``max_future_s`` ahead of ``now_utc_us`` is ``from_future``. In legacy mode a replay
+    of a previous boot's traffic after a silence cannot be told from a reboot: authenticate (stamped mode).
+    uint32 ``seq`` wrap-around (2.7 years at 50 Hz) is not handled.
 
-    ``counters`` counts every reason (accepted and rejected); :attr:`last_reason` holds the latest.
+    Rejected packets never change the state. ``counters`` counts every reason (accepted and rejected);
+    :attr:`last_reason` holds the latest.
     """
 
     def __init__(
         self,
         *,
+        stamped: bool = False,
+        stream_window_s: float = STREAM_WINDOW_S,
+        reorder_window_s: float = 0.5,
+        remembered: dict[SenderKey, int] | None = None,
         max_age_s: float | None = None,
         max_future_s: float = 1.0,
         reorder_window: int = 64,
@@ -531,10 +591,17 @@ class PacketFilter:
             raise ValueError(f"max_age_s must be > 0 or None, got {max_age_s}")
         if not (math.isfinite(max_future_s) and max_future_s >= 0):
             raise ValueError(f"max_future_s must be ≥ 0, got {max_future_s}")
+        if not (math.isfinite(stream_window_s) and stream_window_s > 0):
+            raise ValueError(f"stream_window_s must be > 0, got {stream_window_s}")
+        if not (math.isfinite(reorder_window_s) and reorder_window_s >= 0):
+            raise ValueError(f"reorder_window_s must be ≥ 0, got {reorder_window_s}")
         if reorder_window < 0:
             raise ValueError(f"reorder_window must be ≥ 0, got {reorder_window}")
         if not 0 <= boot_jitter_ms <= restart_boot_drop_ms:
             raise ValueError("need 0 ≤ boot_jitter_ms ≤ restart_boot_drop_ms")
+        self.stamped = stamped
+        self.stream_window_s = stream_window_s
+        self.reorder_window_s = reorder_window_s
         self.max_age_s = max_age_s
         self.max_future_s = max_future_s
         self.reorder_window = reorder_window
@@ -543,7 +610,12 @@ class PacketFilter:
         self.restart_silence_s = restart_silence_s
         self.counters: dict[str, int] = dict.fromkeys(ACCEPT_REASONS + REJECT_REASONS, 0)
         self.last_reason: str | None = None
-        self._senders: dict[int, _SenderState] = {}
+        self.collisions: set[int] = set()
+        """Sysids heard in both roles."""
+        self._senders: dict[SenderKey, _SenderState] = {}
+        self._roles: dict[int, set[int]] = {}
+        for (sysid, role), stamp_us in (remembered or {}).items():
+            self._senders[(int(sysid), int(role))] = _SenderState(-1, 0, None, int(stamp_us))
 
     def accept(self, packet: StatePacket, now_utc_us: int | None = None) -> bool:
         """True if ``packet`` is fresh; see :meth:`check` (the reason is in :attr:`last_reason`)."""
@@ -552,41 +624,70 @@ class PacketFilter:
     def check(self, packet: StatePacket, now_utc_us: int | None = None) -> Verdict:
         """Classify ``packet`` against the sender's history and update it if accepted.
 
-        ``now_utc_us`` is the receiver's wall clock (µs since the epoch); required when ``max_age_s`` is set,
-        and used (when given) for the reboot silence rule.
+        ``now_utc_us`` is the receiver's wall clock (µs since the epoch); required in stamped mode and when
+        ``max_age_s`` is set, and used (when given) for the legacy reboot silence rule.
         """
+        if (self.stamped or self.max_age_s is not None) and now_utc_us is None:
+            raise ValueError("now_utc_us is required in stamped mode and when max_age_s is set")
         if self.max_age_s is not None:
-            if now_utc_us is None:
-                raise ValueError("now_utc_us is required when max_age_s is set")
+            assert now_utc_us is not None
             age_us = now_utc_us - packet.utc_us
             if age_us > self.max_age_s * 1e6:
                 return self._verdict(False, "too_old")
             if -age_us > self.max_future_s * 1e6:
                 return self._verdict(False, "from_future")
-        state = self._senders.get(packet.sysid)
-        if state is None:
-            self._senders[packet.sysid] = _SenderState(packet.seq, packet.time_boot_ms, now_utc_us)
-            return self._verdict(True, "new_sender")
-        if packet.seq == state.seq:
-            return self._verdict(False, "duplicate")
-        back_ms = state.time_boot_ms - packet.time_boot_ms
-        if back_ms > self.boot_jitter_ms:
-            if back_ms > self.restart_boot_drop_ms and self._silent(state, now_utc_us):
-                reason = "restart"
-            elif packet.seq < state.seq:
-                return self._verdict(False, self._late_kind(packet, state))
-            else:
-                return self._verdict(False, "time_backwards")
-        elif packet.seq > state.seq:
-            reason = "accepted"
-        elif packet.time_boot_ms > state.time_boot_ms:
-            reason = "restart"
+        key = (packet.sysid, int(packet.role))
+        state = self._senders.get(key)
+        if self.stamped:
+            assert now_utc_us is not None
+            reason = self._stamped_reason(packet, state, now_utc_us)
+        elif state is None:
+            reason = "new_sender"
         else:
-            return self._verdict(False, self._late_kind(packet, state))
+            reason = self._legacy_reason(packet, state, now_utc_us)
+        if reason not in ACCEPT_REASONS:
+            return self._verdict(False, reason)
+        if state is None:
+            state = self._senders[key] = _SenderState(packet.seq, packet.time_boot_ms, now_utc_us, 0)
         state.seq = packet.seq
         state.time_boot_ms = packet.time_boot_ms
         state.last_accept_us = now_utc_us
-        return self._verdict(True, reason)
+        state.stamp_us = packet.utc_us
+        roles = self._roles.setdefault(packet.sysid, set())
+        collision = bool(roles) and key[1] not in roles and packet.sysid not in self.collisions
+        roles.add(key[1])
+        if collision:
+            self.collisions.add(packet.sysid)
+        return self._verdict(True, reason, collision)
+
+    def _stamped_reason(self, packet: StatePacket, state: _SenderState | None, now_us: int) -> str:
+        window_us = self.stream_window_s * 1e6
+        if packet.utc_us - now_us > window_us:
+            return "from_future"
+        if state is None:
+            return "too_old" if now_us - packet.utc_us > window_us else "new_sender"
+        back_us = state.stamp_us - packet.utc_us
+        if back_us < 0:
+            return "accepted"
+        if back_us == 0:
+            return "duplicate"
+        return "out_of_order" if back_us <= self.reorder_window_s * 1e6 else "replay"
+
+    def _legacy_reason(self, packet: StatePacket, state: _SenderState, now_utc_us: int | None) -> str:
+        if packet.seq == state.seq:
+            return "duplicate"
+        back_ms = state.time_boot_ms - packet.time_boot_ms
+        if back_ms > self.boot_jitter_ms:
+            if back_ms > self.restart_boot_drop_ms and self._silent(state, now_utc_us):
+                return "restart"
+            if packet.seq < state.seq:
+                return self._late_kind(packet, state)
+            return "time_backwards"
+        if packet.seq > state.seq:
+            return "accepted"
+        if packet.time_boot_ms > state.time_boot_ms:
+            return "restart"
+        return self._late_kind(packet, state)
 
     def _late_kind(self, packet: StatePacket, state: _SenderState) -> str:
         return "out_of_order" if state.seq - packet.seq <= self.reorder_window else "replay"
@@ -596,16 +697,21 @@ class PacketFilter:
             return False
         return now_utc_us - state.last_accept_us >= self.restart_silence_s * 1e6
 
-    def _verdict(self, accepted: bool, reason: str) -> Verdict:
+    def _verdict(self, accepted: bool, reason: str, collision: bool = False) -> Verdict:
         self.counters[reason] += 1
         self.last_reason = reason
-        return Verdict(accepted, reason)
+        return Verdict(accepted, reason, collision)
 
-    def forget(self, sysid: int) -> None:
-        """Drop the history of one sender (its next packet is accepted as ``new_sender``)."""
-        self._senders.pop(sysid, None)
+    def forget(self, sysid: int, role: Role | None = None) -> None:
+        """Drop the history of one sender, or of both roles of ``sysid`` (next packet: ``new_sender``)."""
+        for key in [k for k in self._senders if k[0] == sysid and (role is None or k[1] == role)]:
+            del self._senders[key]
 
-    def last_seq(self, sysid: int) -> int | None:
-        """The last accepted seq of ``sysid`` (None if never seen)."""
-        state = self._senders.get(sysid)
-        return None if state is None else state.seq
+    def last_seq(self, sysid: int, role: Role = Role.MASTER) -> int | None:
+        """The last accepted seq of ``(sysid, role)`` (None if never heard in this run)."""
+        state = self._senders.get((sysid, int(role)))
+        return None if state is None or state.seq < 0 else state.seq
+
+    def stamps(self) -> dict[SenderKey, int]:
+        """The last accepted stamp (``utc_us``) per ``(sysid, role)``: what a receiver persists."""
+        return {key: state.stamp_us for key, state in self._senders.items()}

@@ -226,3 +226,83 @@ def test_a_spoofing_process_on_the_port_never_moves_a_follower(swarm: Swarm) -> 
         assert len(following) > 10  # (the mission may end while the spoofer runs: then it lands)
         # In its slot the whole time the spoofer ran: the forged master 200 m away never pulled it.
         assert following["belief_error_m"].max() < 5.0
+
+
+RECORDER = r"""
+import socket, struct, sys, time
+mode, port, path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+if mode == "record":   # the master's genuine tagged packets (88 bytes, role byte 1) with their times
+    seconds = float(sys.argv[4])
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    rx.bind(("0.0.0.0", port))
+    rx.settimeout(0.2)
+    out, start, deadline = [], time.monotonic(), time.monotonic() + seconds
+    while time.monotonic() < deadline and len(out) < 5000:   # bounded in time and count
+        try:
+            data, _ = rx.recvfrom(2048)
+        except TimeoutError:
+            continue
+        if len(data) == 88 and data[4] == 1:
+            out.append(struct.pack("<dH", time.monotonic() - start, len(data)) + data)
+    open(path, "wb").write(b"".join(out))
+    print(len(out), flush=True)
+else:                  # replay them at their original spacing
+    blob, packets, at = open(path, "rb").read(), [], 0
+    while at < len(blob):
+        t, n = struct.unpack_from("<dH", blob, at)
+        packets.append((t, blob[at + 10 : at + 10 + n]))
+        at += 10 + n
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+    start = time.monotonic()
+    for t, data in packets:
+        time.sleep(max(0.0, start + t - packets[0][0] - time.monotonic()))
+        tx.sendto(data, ("127.255.255.255", port))
+    print(len(packets), flush=True)
+"""
+
+
+def test_replayed_master_packets_after_a_silence_never_move_a_follower_even_a_restarted_one(
+    swarm: Swarm,
+) -> None:
+    """Row 1 of issue 16: the master falls silent, an attacker replays its own tagged packets from seconds
+    earlier. Before the fix the follower took the first as a master restart and flew the stale track.
+    Now neither the follower that held through the silence nor one restarted meanwhile (its replay memory
+    persisted in the state folder) accepts one of them: the first holds and lands, the second hovers."""
+    key_file = swarm.tmp_path / "swarm.key"
+    key_file.write_text(bytes(range(32)).hex())
+    key = ["--key-file", str(key_file)]
+    master = swarm._spawn("master", "node", "master", *swarm.common(0), "--mission", str(swarm.mission),
+                          "--followers", "2", *key)  # fmt: skip
+    follower1 = swarm.start_follower(1, *key, "--lost-action-after", "60")
+    swarm.start_follower(2, *key, "--lost-action-after", "60")
+    swarm.wait_phase("follower1", "following", 120)
+    swarm.wait_phase("follower2", "following", 30)
+    port = swarm.broadcast.rsplit(":", 1)[1]
+    recording = swarm.tmp_path / "recording.bin"
+    recorder = subprocess.run([sys.executable, "-c", RECORDER, "record", port, str(recording), "2.5"],
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert recorder.returncode == 0, recorder.stderr
+    recorded = int(recorder.stdout.split()[0])
+    assert recorded > 30  # 10 Hz for 2.5 s
+    master.send_signal(signal.SIGKILL)  # the master falls silent
+    follower1.send_signal(signal.SIGKILL)  # and follower 1 restarts: its memory is only the state folder
+    master.wait(), follower1.wait()
+    silent_from = {"follower2": len(swarm.log("follower2"))}
+    swarm.start_follower(1, *key, "--no-takeoff", "--lost-action-after", "60", name="follower1b")
+    swarm.wait_phase("follower1b", "waiting", 60)
+    replay = subprocess.run([sys.executable, "-c", RECORDER, "replay", port, str(recording)],
+                            capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    time.sleep(1.0)
+    restarted = swarm.log("follower1b")
+    assert restarted["packets_rejected"].iloc[-1] >= 0.9 * recorded  # every replayed packet refused
+    assert (restarted["phase"] != "following").all()  # hovering, waiting for a real master
+    assert swarm.procs["follower2"].wait(timeout=120) == 0
+    after = swarm.log("follower2").iloc[silent_from["follower2"] :]
+    phases = list(dict.fromkeys(after["phase"]))
+    assert "following" not in phases[1:], phases  # (a row or two may predate the silence)
+    assert phases[-3:] == ["holding", "landing", "landed"], phases
+    assert after["packets_rejected"].iloc[-1] - after["packets_rejected"].iloc[0] >= 0.9 * recorded

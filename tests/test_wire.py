@@ -121,7 +121,7 @@ def test_byte_layout_matches_docstring_table() -> None:
     )
     data = encode(packet)
     assert data[0:2] == MAGIC == b"SF"
-    assert data[2] == VERSION == 2
+    assert data[2] == VERSION == 3
     assert data[3] == 0  # untagged
     assert data[4] == 2 and data[5] == 7 and data[6] == 3 and data[7] == 0
     assert struct.unpack_from("<I", data, 8)[0] == packet.seq
@@ -568,3 +568,58 @@ def test_hundred_thousand_mutations_of_an_authenticated_packet_are_never_accepte
             decode(bytes(buffer), KEY_A)
         rejected += 1
     assert rejected == 100_000
+
+
+# ------------------------------------------------------------------------------ PacketFilter, stamped mode
+
+
+def spkt(stamp_us: int, seq: int = 1, sysid: int = 1, role: Role = Role.MASTER) -> StatePacket:
+    return make_packet(seq=seq, sysid=sysid, role=role, time_boot_ms=1000 + seq, utc_us=stamp_us)
+
+
+def test_stamped_filter_accepts_only_newer_stamps_whatever_seq_and_vehicle_clock() -> None:
+    flt = PacketFilter(stamped=True)
+    now = T0_US
+    assert flt.check(spkt(now, seq=10), now).reason == "new_sender"
+    assert flt.accept(spkt(now + 100_000, seq=11), now)
+    # A restarted sender (seq from 1, vehicle rebooted) with a newer stamp: accepted, no exemption needed.
+    assert flt.check(spkt(now + 200_000, seq=1), now).reason == "accepted"
+    assert flt.check(spkt(now + 200_000, seq=2), now).reason == "duplicate"
+    assert flt.check(spkt(now + 100_000, seq=500), now).reason == "out_of_order"  # late, within 0.5 s
+    # The row-1 replay: the sender's own packets from 40 s earlier, after any silence: never accepted.
+    later = now + 60_000_000
+    assert flt.check(spkt(now - 40_000_000, seq=3), later).reason == "replay"
+    assert flt.check(spkt(now - 40_000_000, seq=3, sysid=9), later).reason == "too_old"  # never heard
+    assert flt.check(spkt(later + 11_000_000, seq=4), later).reason == "from_future"
+    assert flt.stamps() == {(1, 1): now + 200_000}
+    with pytest.raises(ValueError, match="now_utc_us"):
+        flt.check(spkt(now))
+
+
+def test_stamped_filter_remembered_floor_survives_a_receiver_restart() -> None:
+    flt = PacketFilter(stamped=True, remembered={(1, 1): T0_US})
+    # Within the 10 s window of the receiver's clock, but not newer than what it remembered: refused.
+    assert flt.check(spkt(T0_US - 5_000_000), T0_US).reason == "replay"
+    assert flt.check(spkt(T0_US + 1), T0_US).reason == "accepted"
+
+
+def test_filter_keys_senders_by_sysid_and_role_and_reports_collisions() -> None:
+    """Row 2: a follower-role sender with the master's sysid and a newer vehicle clock locks nobody out."""
+    for stamped in (False, True):
+        flt = PacketFilter(stamped=stamped)
+        first = flt.check(spkt(T0_US, seq=1), T0_US)
+        assert first.accepted and not first.collision
+        other = make_packet(seq=900, sysid=1, role=Role.FOLLOWER, time_boot_ms=10_000_000, utc_us=T0_US + 5)
+        verdict = flt.check(other, T0_US)
+        assert verdict.accepted and verdict.collision and flt.collisions == {1}
+        for k in range(2, 20):
+            verdict = flt.check(spkt(T0_US + 100_000 * k, seq=k), T0_US)
+            assert verdict.accepted and not verdict.collision  # reported once; the master flows on
+        assert flt.last_seq(1) == 19 and flt.last_seq(1, Role.FOLLOWER) == 900
+
+
+def test_a_version_2_packet_is_rejected() -> None:
+    data = bytearray(encode(make_packet()))
+    data[2] = 2
+    with pytest.raises(WireError, match="version 2"):
+        decode(bytes(data))

@@ -15,6 +15,7 @@ import numpy as np
 
 from swarm_follow import wire
 from swarm_follow.clock import Clock
+from swarm_follow.freshness import NodeFreshness
 from swarm_follow.geo import LocalFrame
 
 log = logging.getLogger("swarm_follow.node")
@@ -71,6 +72,14 @@ class NodeIO:
     """One row per sample; None logs nothing."""
     key: bytes | None = None
     """Pre-shared HMAC key for state packets; None sends and accepts untagged packets."""
+    freshness: NodeFreshness | None = None
+    """Replay-protection memory (stamps sent and accepted); None: a fresh one in memory."""
+
+    def node_freshness(self) -> NodeFreshness:
+        """:attr:`freshness`, created in memory on first use when none was given."""
+        if self.freshness is None:
+            self.freshness = NodeFreshness(None, self.key)
+        return self.freshness
 
 
 @dataclass(frozen=True)
@@ -142,8 +151,9 @@ def packet_from_fix(
     slot_index: int = 255,
     rx_rate_hz: int = 0,
     rx_loss_pct: int = wire.RX_LOSS_UNKNOWN,
+    utc_us: int | None = None,
 ) -> wire.StatePacket:
-    """The state packet that describes ``fix``."""
+    """The state packet that describes ``fix``, stamped ``utc_us`` (default: the wall clock now)."""
     if acc_ned_m_s2 is not None and np.all(np.isfinite(acc_ned_m_s2)):
         flags |= wire.Flags.ACCEL_VALID
         acc = [float(a) for a in acc_ned_m_s2]
@@ -154,7 +164,7 @@ def packet_from_fix(
         role=role,
         seq=seq & 0xFFFFFFFF,
         time_boot_ms=fix.time_boot_ms & 0xFFFFFFFF,
-        utc_us=int(time.time() * 1e6),
+        utc_us=int(time.time() * 1e6) if utc_us is None else utc_us,
         lat_e7=round(fix.lat_deg * 1e7),
         lon_e7=round(fix.lon_deg * 1e7),
         alt_rel_m=fix.alt_rel_m,

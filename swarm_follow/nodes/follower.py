@@ -136,6 +136,8 @@ class FollowerStats:
     """Master packets missing from its sequence (counted between the first and the latest accepted)."""
     interventions: dict[str, int] = field(default_factory=dict)
     """Safety interventions by kind (separation, altitude_floor, fence, ...; caps are not counted)."""
+    sysid_collisions: list[int] = field(default_factory=list)
+    """Sysids heard in two roles (a master and a follower, or a master with this follower's own sysid)."""
 
     def reject(self, reason: str) -> None:
         self.packets_rejected += 1
@@ -167,8 +169,11 @@ class FollowerNode:
         self.master_sysid: int | None = config.master_sysid
         self.master_flags = wire.Flags(0)
         self._last_master_time_s: float | None = None
-        self.packet_filter = wire.PacketFilter()
-        """Rejects duplicated, replayed and out-of-order packets, per sender."""
+        self.packet_filter = wire.PacketFilter(
+            stamped=io.key is not None, remembered=io.node_freshness().remembered()
+        )
+        """Rejects duplicated, replayed and out-of-order packets, per (sysid, role); with a key, any packet
+        not newer than the last accepted from its sender, across restarts (:mod:`swarm_follow.freshness`)."""
         self._last_valid_s: float | None = None
         self._in_slot_since_s: float | None = None
         self._seq = 0
@@ -200,10 +205,20 @@ class FollowerNode:
             self.stats.reject("invalid packet")
             log.debug("rejected packet: %s", exc)
             return
+        now_utc_us = int(time.time() * 1e6)
         if packet.role == wire.Role.FOLLOWER:
-            if packet.sysid != self.sysid and self.frame is not None and self.packet_filter.accept(packet):
-                vel = np.array([packet.vel_n_m_s, packet.vel_e_m_s, packet.vel_d_m_s])
-                self._peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
+            if packet.sysid != self.sysid and self.frame is not None:
+                verdict = self.packet_filter.check(packet, now_utc_us)
+                self._note_sender(packet, verdict)
+                if verdict.accepted:
+                    vel = np.array([packet.vel_n_m_s, packet.vel_e_m_s, packet.vel_d_m_s])
+                    self._peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
+            return
+        if packet.sysid == self.sysid:  # a master with this follower's own sysid: a collision
+            first = self.sysid not in self.packet_filter.collisions
+            self.packet_filter.collisions.add(self.sysid)
+            self._note_sender(packet, wire.Verdict(False, "own sysid", first))
+            self.stats.reject("own sysid")
             return
         if self.master_sysid is None:
             self.master_sysid = packet.sysid
@@ -211,7 +226,8 @@ class FollowerNode:
         if packet.sysid != self.master_sysid:
             self.stats.reject("other master")
             return
-        verdict = self.packet_filter.check(packet, int(time.time() * 1e6))
+        verdict = self.packet_filter.check(packet, now_utc_us)
+        self._note_sender(packet, verdict)
         if not verdict.accepted:
             self.stats.reject(verdict.reason)
             return
@@ -246,6 +262,18 @@ class FollowerNode:
             )
         )
 
+    def _note_sender(self, packet: wire.StatePacket, verdict: wire.Verdict) -> None:
+        """Report a sysid collision once; remember accepted stamps (the replay floor across restarts)."""
+        if verdict.collision:
+            self.stats.sysid_collisions.append(packet.sysid)
+            log.warning(
+                "sysid collision: sysid %d is heard as both master and follower (two vehicles share one "
+                "MAV_SYSID); each role is tracked apart",
+                packet.sysid,
+            )
+        if verdict.accepted:
+            self.io.node_freshness().save_if_due(self.packet_filter.stamps)
+
     async def _receive_loop(self) -> None:
         while True:
             datagram = await self.io.subscriber.recv()
@@ -268,6 +296,7 @@ class FollowerNode:
                 finally:
                     receiver.cancel()
         finally:
+            self.io.node_freshness().save_if_due(self.packet_filter.stamps, force=True)
             if self.phase not in ("landing", "landed"):
                 await brake_safely(vehicle)
 
@@ -554,6 +583,7 @@ class FollowerNode:
             slot_index=self.config.slot_index,
             rx_rate_hz=min(255, round(self.master_rx.rate_hz(now_s))),
             rx_loss_pct=wire.RX_LOSS_UNKNOWN if loss is None else round(100.0 * loss),
+            utc_us=self.io.node_freshness().next_stamp_us(),
         )
         self.io.publisher.publish(wire.encode(packet, self.io.key))
 
@@ -622,6 +652,7 @@ class FollowerNode:
             packets_received=self.stats.packets_accepted,
             packets_rejected=self.stats.packets_rejected,
             packets_lost=self.stats.master_packets_lost,
+            sysid_collisions=len(self.stats.sysid_collisions),
             commands_sent=self.stats.commands_sent,
             nearest_vehicle_m=nearest_m,
         )

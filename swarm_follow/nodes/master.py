@@ -150,6 +150,7 @@ class MasterNode:
                 seq=self.packets_sent + 1,
                 flags=self._flags(),
                 acc_ned_m_s2=self._acc.acc_ned_m_s2,
+                utc_us=self.io.node_freshness().next_stamp_us(),
             )
             self.io.publisher.publish(wire.encode(packet, self.io.key))
             self.packets_sent += 1

@@ -11,19 +11,22 @@ import asyncio
 import logging
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from swarm_follow import tlog, transport
 from swarm_follow.clock import Clock
+from swarm_follow.freshness import FreshnessError, NodeFreshness, state_path
 from swarm_follow.mavlink.vehicle import Vehicle
-from swarm_follow.nodes.common import NodeIO
+from swarm_follow.nodes.common import NodeIO, sysid_of
 from swarm_follow.nodes.follower import FollowerConfig, FollowerNode
 from swarm_follow.nodes.master import MasterConfig, MasterNode
 from swarm_follow.runlog import FOLLOWER_COLUMNS, MASTER_COLUMNS, RunFolder
 
 log = logging.getLogger("swarm_follow.process")
 
+EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
@@ -39,6 +42,8 @@ class ProcessOptions:
     speedup: float = 1.0
     log_dir: Path | None = None
     key: bytes | None = None
+    state_dir: Path | None = None
+    """Replay-protection state folder (``<role>-<sysid>.json``); None keeps it in memory."""
     name: str | None = None
     """Log file base name (default: master / follower_<sysid>)."""
 
@@ -65,6 +70,14 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
                 tlogs.append(tlog.attach(vehicle.link, RunFolder(options.log_dir).path(f"{tlog_name}.tlog")))
             if options.key is None:
                 log.warning("state broadcasts are unauthenticated: give --key-file to sign and check them")
+            freshness = None
+            if options.state_dir is not None:
+                path = state_path(options.state_dir, role, sysid_of(vehicle))
+                try:
+                    freshness = NodeFreshness(path, options.key, gps_time_us=_gps_time_us(vehicle))
+                except FreshnessError as exc:
+                    log.error("%s", exc)
+                    return EXIT_USAGE
             io = NodeIO(
                 vehicle=vehicle,
                 publisher=publisher,
@@ -72,6 +85,7 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
                 clock=clock,
                 log=csv,
                 key=options.key,
+                freshness=freshness,
             )
             if isinstance(config, MasterConfig):
                 return await MasterNode(io, config).run()
@@ -83,6 +97,19 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
             writer.close()
         publisher.close()
         subscriber.close()
+
+
+def _gps_time_us(vehicle: Vehicle) -> Callable[[], int | None]:
+    """The vehicle's GPS time now (``SYSTEM_TIME.time_unix_usec`` aged to now), None without a GPS time."""
+
+    def now_us() -> int | None:
+        got = vehicle.link.last_received("SYSTEM_TIME")
+        if got is None or not getattr(got.msg, "time_unix_usec", 0):
+            return None
+        age_s = max(0.0, asyncio.get_running_loop().time() - got.received_s)
+        return int(got.msg.time_unix_usec + age_s * 1e6)
+
+    return now_us
 
 
 def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | FollowerConfig) -> int:
