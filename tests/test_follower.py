@@ -236,3 +236,37 @@ def test_followers_report_how_they_hear_the_master(short_mission: Path) -> None:
     # The master sends 10 Hz; this follower misses 30 % of it (the bus drops per packet and subscriber).
     assert all(5 <= p.rx_rate_hz <= 9 for p in heard), [p.rx_rate_hz for p in heard]
     assert all(15 <= p.rx_loss_pct <= 45 for p in heard), [p.rx_loss_pct for p in heard]
+
+
+def test_a_second_vehicle_with_the_masters_sysid_locks_nobody_out_and_is_reported(
+    short_mission: Path,
+) -> None:
+    """Row 2 of issue 16: a key holder (or a second copter left on MAV_SYSID 1) sends follower-role packets
+    with the master's sysid and a far newer vehicle clock. Per-(sysid, role) state keeps the master flowing;
+    the collision is counted, logged in every row after it and in the summary."""
+    key = bytes(range(16))
+    sent = [0]
+
+    async def twin(world: Any, bus: transport.MemoryBus, nodes: dict[str, Any]) -> None:
+        follower = await _wait_following(nodes)
+        publisher = bus.publisher()
+        for seq in range(1, 400):  # bounded: 40 s at 10 Hz
+            if follower.phase not in ("following", "holding"):
+                return
+            packet = wire.StatePacket(
+                sysid=1, role=wire.Role.FOLLOWER, seq=seq, time_boot_ms=4_000_000_000 + seq,
+                utc_us=nodes["2"].io.node_freshness().clock_us() + 5_000_000, lat_e7=394825000, lon_e7=-3465000,
+                alt_rel_m=20.0, slot_index=7,
+            )  # fmt: skip
+            publisher.publish(wire.encode(packet, key))
+            sent[0] += 1
+            await asyncio.sleep(0.1)
+
+    result = _fly(short_mission, during=twin, key=key)
+    assert sent[0] > 100
+    stats = result.follower_stats["2"]
+    assert stats.sysid_collisions == [1]
+    assert stats.reject_reasons.get("time_backwards", 0) == 0
+    assert result.summary["2"]["sysid_collisions"] == 1
+    assert result.summary["2"]["rms_error_m"] < 1.0  # it kept following the real master
+    assert _phases(result.followers["2"])[-4:] == ["following", "to_landing_slot", "landing", "landed"]

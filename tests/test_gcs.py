@@ -348,3 +348,29 @@ def test_build_app_validates_inputs(tmp_path: Path) -> None:
     app = build_app([], 3, ["udpout:127.0.0.1:14550"], "127.255.255.255:14650", tmp_path)
     assert app.world is not None and len(app.states) == 3
     assert math.isfinite(app.settings.spacing_m)
+
+
+async def test_a_sysid_heard_as_master_and_follower_is_flagged_in_its_row_health_and_event_log(
+    tmp_path: Path,
+) -> None:
+    """Row 2 of issue 16: a second vehicle left on MAV_SYSID 1 broadcasting as a follower is reported."""
+    app, _world, _ = make_app(tmp_path, 2)
+
+    def packet(role: wire.Role, seq: int) -> wire.StatePacket:
+        return wire.StatePacket(sysid=1, role=role, seq=seq, time_boot_ms=seq, utc_us=seq, lat_e7=0, lon_e7=0,
+                                alt_rel_m=0.0)  # fmt: skip
+
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
+        app.on_packet(packet(wire.Role.MASTER, 1), 0.0)
+        app.on_packet(packet(wire.Role.MASTER, 2), 0.1)
+        assert app.sysid_collisions == set()
+        app.on_packet(packet(wire.Role.FOLLOWER, 7), 0.2)
+        app.on_packet(packet(wire.Role.FOLLOWER, 8), 0.3)
+        await wait_until(
+            pilot, lambda: "SYSID COLLISION" in cell(app, 0, "role"), 5.0, "collision in the row"
+        )
+        assert app.sysid_collisions == {1}
+        assert sum("SYSID COLLISION" in e for e in app.events) == 1  # reported once
+        assert any("SYSID COLLISION" in line and "1" in line for line in app.health_lines(0.5))
+        assert "SYSID COLLISION" not in cell(app, 1, "role")

@@ -265,6 +265,8 @@ class GcsApp(App[int]):
         ]
         self.senders: dict[int, SenderState] = {}
         self.bad_broadcast_packets = 0
+        self.sysid_collisions: set[int] = set()
+        """Sysids heard in both roles on the broadcast."""
         self.formation_rms = RmsWindow(10.0)
         self.forwarder: MavlinkForwarder | None = None
         self.frame: LocalFrame | None = None
@@ -402,6 +404,12 @@ class GcsApp(App[int]):
         if sender is None:
             sender = self.senders[packet.sysid] = SenderState(packet, SeqStats(5.0))
             self.log_event(f"broadcast: heard {packet.role.name.lower()} sysid {packet.sysid}")
+        elif sender.packet.role != packet.role and packet.sysid not in self.sysid_collisions:
+            self.sysid_collisions.add(packet.sysid)
+            self.log_event(
+                f"SYSID COLLISION: sysid {packet.sysid} is heard as both master and follower (two vehicles "
+                "share one MAV_SYSID)"
+            )
         sender.packet = packet
         sender.stats.add(packet.seq, recv_time_s)
 
@@ -516,6 +524,8 @@ class GcsApp(App[int]):
         sender = self.senders.get(v.system_id)
         if sender is not None and sender.packet.flags & wire.Flags.HOLDING:
             cells["role"] = Text(f"{cells['role']} HOLD", style="bold yellow")
+        if v.system_id in self.sysid_collisions:
+            cells["role"] = Text(f"{cells['role']} SYSID COLLISION", style="bold red")
         cells["mode"] = v.mode_name or "—"
         cells["armed"] = Text("ARMED", style="bold red") if v.armed else Text("disarmed", style="green")
         sats = v.satellites
@@ -642,6 +652,9 @@ class GcsApp(App[int]):
                     lines.append(f"    hears the master at {packet.rx_rate_hz} Hz, loss {seen}")
             if self.bad_broadcast_packets:
                 lines.append(f"  rejected packets: {self.bad_broadcast_packets}")
+            if self.sysid_collisions:
+                sysids = ", ".join(str(s) for s in sorted(self.sysid_collisions))
+                lines.append(f"  SYSID COLLISION (master and follower share): {sysids}")
         rms = self.formation_rms.rms(now_s)
         count = self.formation_rms.count(now_s)
         lines.append(
