@@ -162,6 +162,7 @@ FOLLOWER_COLUMNS: tuple[Column, ...] = (
     _C("packets_received", "", "master packets received so far"),
     _C("packets_rejected", "", "packets rejected so far (auth, stale, duplicate, malformed)"),
     _C("packets_lost", "", "packets missing from the sequence so far"),
+    _C("packets_implausible", "", "master packets the plausibility gate refused so far (jumps, speeds, far)"),
     _C("sysid_collisions", "", "sysids heard in two roles so far (two vehicles sharing one MAV_SYSID)"),
     _C("commands_sent", "", "setpoints sent to the vehicle so far"),
     _C("nearest_vehicle_m", "m", "distance to the nearest other vehicle this follower knows of"),
@@ -547,6 +548,7 @@ def summarize_run(
             "packets_received",
             "packets_rejected",
             "packets_lost",
+            "packets_implausible",
             "sysid_collisions",
             "commands_sent",
         ):

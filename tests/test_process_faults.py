@@ -306,3 +306,65 @@ def test_replayed_master_packets_after_a_silence_never_move_a_follower_even_a_re
     assert "following" not in phases[1:], phases  # (a row or two may predate the silence)
     assert phases[-3:] == ["holding", "landing", "landed"], phases
     assert after["packets_rejected"].iloc[-1] - after["packets_rejected"].iloc[0] >= 0.9 * recorded
+
+
+FAR_SPOOFER = r"""
+import socket, struct, sys, time
+port, seconds = int(sys.argv[1]), float(sys.argv[2])
+rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+rx.bind(("0.0.0.0", port))
+rx.settimeout(0.5)
+tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+tx.bind(("0.0.0.0", 0))
+own_port = tx.getsockname()[1]
+sent, deadline = 0, time.monotonic() + seconds
+while time.monotonic() < deadline and sent < 20000:   # bounded in time and count
+    try:
+        data, source = rx.recvfrom(2048)
+    except TimeoutError:
+        continue
+    if len(data) != 72 or data[4] != 1 or source[1] == own_port:
+        continue   # only the master's (untagged) packets, not our own forgeries
+    # Forged: the master's sysid, the next seq (so the real one would be a duplicate), then lat 89.9°,
+    # 500 m/s north, or 5 km north: each inside the wire's limits.
+    seq = struct.unpack_from("<I", data, 8)[0] + 1
+    for kind in range(3):
+        body = bytearray(data)
+        struct.pack_into("<I", body, 8, seq)
+        if kind == 0:
+            struct.pack_into("<i", body, 24, 899_000_000)
+        elif kind == 1:
+            struct.pack_into("<f", body, 36, 500.0)
+        else:
+            struct.pack_into("<i", body, 24, struct.unpack_from("<i", body, 24)[0] + 450_000)
+        tx.sendto(bytes(body), ("127.255.255.255", port))
+        sent += 1
+print(sent, flush=True)
+"""
+
+
+def test_without_a_key_a_forged_master_far_away_is_refused_and_the_follower_holds(swarm: Swarm) -> None:
+    """Row 3 of issue 16: unkeyed, master-role packets with the master's sysid, seq + 1 and lat 89.9° were
+    accepted and the follower flew north at its speed cap. The plausibility gate refuses them (and the
+    500 m/s and 5 km-jump variants); repeated refusals make the follower hold, then land."""
+    swarm.start_master()
+    swarm.start_follower(1)
+    swarm.wait_phase("follower1", "following", 120)
+    before = len(swarm.log("follower1"))
+    port = swarm.broadcast.rsplit(":", 1)[1]
+    spoofer = subprocess.run([sys.executable, "-c", FAR_SPOOFER, port, "4.0"], capture_output=True, text=True,
+                             timeout=60)  # fmt: skip
+    assert spoofer.returncode == 0, spoofer.stderr
+    sent = int(spoofer.stdout.split()[0])
+    assert sent > 60
+    assert swarm.procs["follower1"].wait(timeout=120) == 0
+    during = swarm.log("follower1").iloc[before:]
+    assert during["packets_implausible"].iloc[-1] >= 0.9 * sent
+    assert during["master_north_m"].abs().max() < 1000.0  # its belief of the master never left the area
+    assert during["north_m"].max() - during["north_m"].iloc[0] < 200.0  # (the real mission: 4 m/s)
+    phases = list(dict.fromkeys(during["phase"]))
+    assert phases[-3:] == ["holding", "landing", "landed"], phases
+    assert "repeated implausible master packets" in (swarm.tmp_path / "follower1.log").read_text()

@@ -40,6 +40,7 @@ from swarm_follow.nodes.common import (
     request_telemetry,
     sysid_of,
 )
+from swarm_follow.plausibility import PlausibilityGate, PlausibilityLimits
 
 log = logging.getLogger("swarm_follow.follower")
 
@@ -86,6 +87,8 @@ class FollowerConfig:
     ready_timeout_s: float = 120.0
     safety: safety.SafetyConfig = field(default_factory=lambda: safety.SafetyConfig())
     """Separation, speed/acceleration caps, altitude floor and geofence."""
+    plausibility: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+    """What a master packet may claim (speed, acceleration, jump, distance from home)."""
 
     def __post_init__(self) -> None:
         if self.n_uavs < 2:
@@ -136,6 +139,8 @@ class FollowerStats:
     """Master packets missing from its sequence (counted between the first and the latest accepted)."""
     interventions: dict[str, int] = field(default_factory=dict)
     """Safety interventions by kind (separation, altitude_floor, fence, ...; caps are not counted)."""
+    packets_implausible: int = 0
+    """Master packets the plausibility gate refused (including those refused in quarantine)."""
     sysid_collisions: list[int] = field(default_factory=list)
     """Sysids heard in two roles (a master and a follower, or a master with this follower's own sysid)."""
 
@@ -175,6 +180,9 @@ class FollowerNode:
         """Rejects duplicated, replayed and out-of-order packets, per (sysid, role); with a key, any packet
         not newer than the last accepted from its sender, across restarts (:mod:`swarm_follow.freshness`)."""
         self._last_valid_s: float | None = None
+        self.plausibility = PlausibilityGate(config.plausibility)
+        """Refuses master packets no copter could send (jumps, speeds, far from home); holds on repeats."""
+        self._quarantines_logged = 0
         self._in_slot_since_s: float | None = None
         self._seq = 0
         self._peers: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
@@ -220,17 +228,22 @@ class FollowerNode:
             self._note_sender(packet, wire.Verdict(False, "own sysid", first))
             self.stats.reject("own sysid")
             return
+        if self.master_sysid is not None and packet.sysid != self.master_sysid:
+            self.stats.reject("other master")
+            return
+        implausible = self.plausibility.check(packet, now_s, self._swarm_home())
+        if implausible is not None:
+            self._refuse_implausible(implausible, now_s)
+            return
         if self.master_sysid is None:
             self.master_sysid = packet.sysid
             log.info("locked onto master sysid %d", packet.sysid)
-        if packet.sysid != self.master_sysid:
-            self.stats.reject("other master")
-            return
         verdict = self.packet_filter.check(packet, now_utc_us)
         self._note_sender(packet, verdict)
         if not verdict.accepted:
             self.stats.reject(verdict.reason)
             return
+        self.plausibility.accepted(packet, now_s)
         if self.frame is None:
             self.frame = LocalFrame(packet.lat_deg, packet.lon_deg, 0.0)
         self.master_flags = packet.flags
@@ -261,6 +274,25 @@ class FollowerNode:
                 heading_rate_rad_s=packet.heading_rate_rad_s,
             )
         )
+
+    def _swarm_home(self) -> tuple[float, float] | None:
+        """The swarm's home for the plausibility gate: this vehicle's home, else its position."""
+        place = self.io.vehicle.home or self.io.vehicle.position
+        return None if place is None else (place.lat_deg, place.lon_deg)
+
+    def _refuse_implausible(self, reason: str, now_s: float) -> None:
+        self.stats.reject(reason)
+        self.stats.packets_implausible += 1
+        quarantines = self.plausibility.quarantines
+        if quarantines > self._quarantines_logged:
+            self._quarantines_logged = quarantines
+            log.warning(
+                "follower %s: repeated implausible master packets (latest: %s): ignoring the master, holding",
+                self.sysid,
+                reason,
+            )
+        elif reason != "quarantine" and self.stats.packets_implausible in (1, 10, 100, 1000):
+            log.warning("follower %s: implausible master packet refused (%s)", self.sysid, reason)
 
     def _note_sender(self, packet: wire.StatePacket, verdict: wire.Verdict) -> None:
         """Report a sysid collision once; remember accepted stamps (the replay floor across restarts)."""
@@ -652,6 +684,7 @@ class FollowerNode:
             packets_received=self.stats.packets_accepted,
             packets_rejected=self.stats.packets_rejected,
             packets_lost=self.stats.master_packets_lost,
+            packets_implausible=self.stats.packets_implausible,
             sysid_collisions=len(self.stats.sysid_collisions),
             commands_sent=self.stats.commands_sent,
             nearest_vehicle_m=nearest_m,
