@@ -37,6 +37,9 @@ ARDUPILOT_FOLLOW = "ardupilot-follow"
 """The baseline law that hands the follower to ArduPilot's own FOLLOW mode (SITL and real copters)."""
 
 EXIT_USAGE = 2
+MAX_CONTROL_RATE_HZ = 100.0
+"""Fastest follower control loop: ArduCopter's guided setpoints are consumed at its 400 Hz loop, but a
+companion computer's link carries far less."""
 
 # Options shared by `run` and `node follower` (the follower's safety layer and lost-master behaviour).
 MinSeparation = Annotated[float, typer.Option(help="Distance kept from every other copter, m.")]
@@ -99,12 +102,13 @@ def _safety_config(
 
 
 def _master_timeout(master_timeout: float | None, period: float, speedup: float = 1.0) -> float:
-    from swarm_follow.runner import master_timeout_default_s
+    from swarm_follow.runner import check_timing, master_timeout_default_s
 
-    if master_timeout is None:
-        return master_timeout_default_s(period, speedup)
-    _check_positive("--master-timeout", master_timeout)
-    return master_timeout
+    try:
+        check_timing(period, master_timeout, speedup)
+    except ValueError as exc:
+        fail(str(exc))
+    return master_timeout_default_s(period, speedup) if master_timeout is None else master_timeout
 
 
 def _params(option: str, pairs: list[str] | None) -> dict[str, float]:
@@ -153,19 +157,20 @@ def _load_key(key_file: Path | None) -> bytes | None:
         fail(f"key file {key_file}: {exc}")
 
 
-def _require_key_off_loopback(key: bytes | None, broadcast: str, insecure: bool, command: str) -> None:
-    """Unauthenticated broadcasts are for simulations on loopback; anywhere else they need ``--insecure``."""
+def _key_notice(key: bytes | None, broadcast: str, insecure: bool, command: str) -> str | None:
+    """Unauthenticated broadcasts are for simulations on loopback; anywhere else they need ``--insecure``.
+    Returns the line to print once everything else is checked (None with a key)."""
     if key is not None:
-        return
+        return None
     from swarm_follow import transport
 
     address = transport.parse_endpoint(broadcast)[0]
     if address.startswith("127."):
-        print(f"swarm-follow {command}: state broadcasts unauthenticated (simulation on loopback {broadcast}; "
-              "give --key-file to sign them)", file=sys.stderr)  # fmt: skip
-    elif insecure:
-        print(f"swarm-follow {command}: WARNING: unauthenticated broadcasts on {broadcast} (--insecure): anyone "
-              "on that network can steer the swarm", file=sys.stderr)  # fmt: skip
+        return (f"swarm-follow {command}: state broadcasts unauthenticated (simulation on loopback {broadcast}; "
+                "give --key-file to sign them)")  # fmt: skip
+    if insecure:
+        return (f"swarm-follow {command}: WARNING: unauthenticated broadcasts on {broadcast} (--insecure): "
+                "anyone on that network can steer the swarm")  # fmt: skip
     else:
         fail(f"no key: state broadcasts on {broadcast} would be unauthenticated and anyone on that network could "
              "steer the swarm; give --key-file (or $SWARM_FOLLOW_KEY_FILE), or --insecure")  # fmt: skip
@@ -242,13 +247,18 @@ def run(
         fail(f"--followers must be between 1 and 50, got {followers}")
     if backend not in ("embedded", "ardupilot"):
         fail(f"--backend must be embedded or ardupilot, got {backend!r}")
+    if virtual and backend != "embedded":
+        fail("--virtual flies the embedded simulator in virtual time; --backend ardupilot needs real time")
+    if virtual and gcs:
+        fail("--gcs shows a live ground station; a --virtual run has no real time to watch")
     if not 1024 <= base_port <= 65535 - 10 * (followers + 1):
         fail(f"--base-port {base_port} leaves no room for {followers + 1} vehicles")
     key = _load_key(key_file)
     try:
-        _require_key_off_loopback(key, broadcast, insecure, "run")
+        notice = _key_notice(key, broadcast, insecure, "run")
     except ValueError as exc:
         fail(f"--broadcast: {exc}")
+    _check_log_dir(log_dir)
     settings = runner.RunSettings(
         formation=formation,
         followers=followers,
@@ -280,6 +290,8 @@ def run(
         settings.validate()
     except ValueError as exc:
         fail(str(exc))
+    if notice:
+        print(notice, file=sys.stderr)
     code = runner.run_virtual_swarm(settings) if virtual else runner.run_realtime_swarm(settings)
     raise typer.Exit(code)
 
@@ -313,9 +325,11 @@ def node_master(
     from swarm_follow.nodes.process import ProcessOptions, run_node_process
 
     _check_positive("--period", period)
+    _master_timeout(None, period)
     _check_positive("--speedup", speedup)
     _check_positive("--takeoff-alt", takeoff_alt)
     _validate_connection(connect)
+    _check_log_dir(log_dir)
     try:
         transport.parse_endpoint(broadcast)
     except ValueError as exc:
@@ -330,11 +344,13 @@ def node_master(
         period_s=period, mission=flight, takeoff_alt_m=takeoff_alt, expected_followers=followers
     )
     key = _load_key(key_file)
-    _require_key_off_loopback(key, broadcast, insecure, "node master")
+    notice = _key_notice(key, broadcast, insecure, "node master")
     options = ProcessOptions(
         connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
         state_dir=_state_dir(key_file, state_dir, key),
     )  # fmt: skip
+    if notice:
+        print(notice, file=sys.stderr)
     raise typer.Exit(run_node_process("master", options, config))
 
 
@@ -391,8 +407,15 @@ def node_follower(
         ("--takeoff-alt", takeoff_alt),
     ):
         _check_positive(name, value)
+    if not 1.0 <= control_rate <= MAX_CONTROL_RATE_HZ:
+        fail(f"--control-rate must be between 1 and {MAX_CONTROL_RATE_HZ:g} Hz, got {control_rate:g}")
+    if not 2 <= uavs <= 255:
+        fail(f"--uavs must be between 2 and 255 (MAVLink system ids), got {uavs}")
+    if master_sysid is not None and not 1 <= master_sysid <= 255:
+        fail(f"--master-sysid must be a MAVLink system id 1..255, got {master_sysid}")
     safety_config = _safety_config(min_separation, altitude_floor, fence_radius, fence_max_alt, max_speed)
     _validate_connection(connect)
+    _check_log_dir(log_dir)
     try:
         transport.parse_endpoint(broadcast)
     except ValueError as exc:
@@ -419,17 +442,33 @@ def node_follower(
             estimator_params=_params("--estimator-param", estimator_param),
             landing_spacing_m=landing_spacing,
         )
-        config.offset_body_m()
+        from swarm_follow.runner import check_geometry
+
+        check_geometry(safety_config, spacing, takeoff_alt, [config.offset_body_m()])
         FollowerNode.check_config(config)
     except ValueError as exc:
         fail(str(exc))
     key = _load_key(key_file)
-    _require_key_off_loopback(key, broadcast, insecure, "node follower")
+    notice = _key_notice(key, broadcast, insecure, "node follower")
     options = ProcessOptions(
         connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
         state_dir=_state_dir(key_file, state_dir, key),
     )  # fmt: skip
+    if notice:
+        print(notice, file=sys.stderr)
     raise typer.Exit(run_node_process("follower", options, config))
+
+
+def _check_log_dir(log_dir: Path | None) -> None:
+    """The log folder must be writable before anything flies."""
+    if log_dir is None:
+        return
+    from swarm_follow.runlog import check_writable_dir
+
+    try:
+        check_writable_dir(log_dir)
+    except OSError as exc:
+        fail(f"--log-dir: {exc}")
 
 
 def _validate_connection(connect: str) -> None:
@@ -656,6 +695,7 @@ def main(argv: list[str] | None = None) -> int:
         print("swarm-follow: aborted", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
+        print("swarm-follow: interrupted", file=sys.stderr)
         return 130
     return int(result) if isinstance(result, int) else 0
 

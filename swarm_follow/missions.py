@@ -68,6 +68,14 @@ PILOT_TRACK_COLUMNS: tuple[str, ...] = ("time_s", "vel_n_m_s", "vel_e_m_s", "vel
 
 MAX_SPEED_M_S = 30.0
 """Sanity bound on a pilot track row's 3-D speed: beyond it the file is surely wrong."""
+MAX_MISSION_BYTES = 5_000_000
+"""A mission file larger than this (5 MB) is refused before it is read."""
+MAX_MISSION_ROWS = 100_000
+"""Most data rows (pilot track) or items (waypoints) a mission may have."""
+MAX_DURATION_S = 3 * 3600.0
+"""Longest pilot track (3 h: beyond any copter's battery)."""
+MAX_WAYPOINT_ALT_M = 10_000.0
+"""Largest |altitude| of a waypoint, m."""
 
 MAX_YAW_RATE_DEG_S = 360.0
 """Sanity bound on the yaw rate implied by two consecutive rows."""
@@ -290,6 +298,14 @@ def _read_lines(path: Path) -> list[str]:
     if not path.is_file():
         raise MissionError(path, "not a file")
     try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise MissionError(path, f"cannot read: {exc.strerror}") from None
+    if size > MAX_MISSION_BYTES:
+        raise MissionError(
+            path, f"file is {size} bytes, more than the {MAX_MISSION_BYTES} a mission may have"
+        )
+    try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
         raise MissionError(path, f"not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
@@ -331,7 +347,10 @@ def load_pilot_track(path: str | Path) -> PilotTrack:
         if stripped.startswith("#"):
             comments.append(stripped[1:].strip())
             continue
-        cells = [c.strip() for c in next(csv.reader([stripped]))]
+        try:
+            cells = [c.strip() for c in next(csv.reader([stripped]))]
+        except csv.Error as exc:
+            raise MissionError(p, f"not a CSV line: {exc}", line_no) from None
         if header is None:
             if tuple(cells) != PILOT_TRACK_COLUMNS:
                 raise MissionError(
@@ -370,6 +389,12 @@ def load_pilot_track(path: str | Path) -> PilotTrack:
                 p, f"speed {speed:.1f} m/s is above the sanity bound {MAX_SPEED_M_S:g} m/s", line_no
             )
         rows.append((line_no, values))
+        if len(rows) > MAX_MISSION_ROWS:
+            raise MissionError(p, f"more than {MAX_MISSION_ROWS} data rows", line_no)
+        if values[0] > MAX_DURATION_S:
+            raise MissionError(
+                p, f"time_s {values[0]:g} is beyond the {MAX_DURATION_S:g} s a flight may last", line_no
+            )
     if header is None:
         raise MissionError(p, f"no header line (expected {','.join(PILOT_TRACK_COLUMNS)!r})")
     if len(rows) < 2:
@@ -436,9 +461,15 @@ def load_waypoints(path: str | Path) -> WaypointMission:
             raise MissionError(p, f"latitude {lat:g} outside [-90, 90]", line_no)
         if not -180.0 <= lon <= 180.0:
             raise MissionError(p, f"longitude {lon:g} outside [-180, 180]", line_no)
+        if not abs(alt) <= MAX_WAYPOINT_ALT_M:
+            raise MissionError(p, f"altitude {alt:g} m outside ±{MAX_WAYPOINT_ALT_M:g} m", line_no)
         items.append(MissionItem(seq, frame, command, p1, p2, p3, p4, lat, lon, alt, autocontinue, current))
+        if len(items) > MAX_MISSION_ROWS:
+            raise MissionError(p, f"more than {MAX_MISSION_ROWS} mission items", line_no)
     if not items:
         raise MissionError(p, "no mission items (item 0, home, is required)")
+    if len(items) == 1:
+        raise MissionError(p, "only item 0 (home): nothing to fly")
     return WaypointMission(name=p.stem, path=p, items=tuple(items))
 
 

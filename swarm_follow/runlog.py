@@ -313,6 +313,21 @@ def _nan_to_none(obj: Any) -> Any:
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
+def check_writable_dir(directory: str | Path) -> None:
+    """Create ``directory`` if needed and prove a file can be written in it; ``OSError`` with one clear
+    line otherwise (an existing file, a read-only folder): checked before flying, not after."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise NotADirectoryError(f"log folder {os.fspath(directory)!r} is an existing file, not a folder")
+    probe = directory / f".write-probe-{os.getpid()}"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OSError(f"log folder {os.fspath(directory)!r} is not writable: {exc.strerror or exc}") from None
+
+
 class RunFolder:
     """A run's output directory.
 
@@ -323,6 +338,8 @@ class RunFolder:
 
     def __init__(self, root: str | Path, name: str | None = None) -> None:
         root = Path(root)
+        if root.exists() and not root.is_dir():
+            raise NotADirectoryError(f"log folder {os.fspath(root)!r} is an existing file, not a folder")
         if name is None:
             self.directory = root
             self.directory.mkdir(parents=True, exist_ok=True)

@@ -37,7 +37,7 @@ from swarm_follow.geo import LocalFrame
 from swarm_follow.missions import PilotTrack, WaypointMission
 from swarm_follow.nodes.follower import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
-from swarm_follow.safety import SafetyConfig, default_master_timeout_s
+from swarm_follow.safety import MAX_MASTER_TIMEOUT_S, MAX_PERIOD_S, SafetyConfig, default_master_timeout_s
 
 UPV_HOME = (39.4825, -0.3465, 10.0, 0.0)
 """UPV Valencia, where the thesis flew: lat_deg, lon_deg, alt_m, heading_deg."""
@@ -45,6 +45,10 @@ UPV_HOME = (39.4825, -0.3465, 10.0, 0.0)
 GROUND_SPACING_M = 10.0
 """Ground spacing of the take-off line: above the followers' 6 m separation hold distance."""
 
+
+EXIT_INTERRUPTED = 130
+EXIT_TIME_LIMIT = 124
+"""Exit code of a node still flying when a virtual run reached its time limit (as ``timeout(1)``)."""
 
 HOST_PAUSE_S = 0.3
 """Host pauses (wall clock) a sped-up simulation tolerates before a follower calls the master lost."""
@@ -55,6 +59,47 @@ def master_timeout_default_s(period_s: float, speedup: float = 1.0) -> float:
     since a host pause of 0.3 s (CONTEXT §6: this machine pauses processes up to 120 ms, more under load) is
     K times longer in simulated time and is not a lost master."""
     return max(default_master_timeout_s(period_s), HOST_PAUSE_S * speedup if speedup > 1 else 0.0)
+
+
+def max_master_timeout_s(speedup: float = 1.0) -> float:
+    """The largest lost-master timeout accepted: :data:`MAX_MASTER_TIMEOUT_S`, or the host-pause allowance
+    of a sped-up simulation when that is larger (it is the same 0.3 s of wall-clock time)."""
+    return max(MAX_MASTER_TIMEOUT_S, HOST_PAUSE_S * speedup)
+
+
+def check_geometry(safety: SafetyConfig, spacing_m: float, takeoff_alt_m: float, slots_m: Any) -> None:
+    """ValueError (one line) for safety settings no formation can fly: a fence that leaves a slot outside,
+    a separation no neighbours can keep, a floor or ceiling that forbids the take-off altitude.
+    ``slots_m``: the followers' slots as (right, forward) offsets from the master."""
+    reach_m = float(np.max(np.linalg.norm(np.asarray(slots_m, dtype=float).reshape(-1, 2), axis=1)))
+    if safety.min_separation_m >= spacing_m:
+        raise ValueError(f"--min-separation {safety.min_separation_m:g} m is not below the --spacing "
+                         f"{spacing_m:g} m: neighbours could never hold their slots")  # fmt: skip
+    if safety.fence_radius_m is not None and safety.fence_radius_m <= reach_m:
+        raise ValueError(f"--fence-radius {safety.fence_radius_m:g} m does not hold the formation (a slot "
+                         f"{reach_m:g} m from the master)")  # fmt: skip
+    if safety.altitude_floor_m > takeoff_alt_m:
+        raise ValueError(f"--altitude-floor {safety.altitude_floor_m:g} m is above the --takeoff-alt "
+                         f"{takeoff_alt_m:g} m")  # fmt: skip
+    if safety.fence_max_alt_m is not None and safety.fence_max_alt_m <= takeoff_alt_m:
+        raise ValueError(f"--fence-max-alt {safety.fence_max_alt_m:g} m is not above the --takeoff-alt "
+                         f"{takeoff_alt_m:g} m")  # fmt: skip
+
+
+def check_timing(period_s: float, master_timeout_s: float | None, speedup: float = 1.0) -> None:
+    """ValueError (one line) for a broadcast period or lost-master timeout that cannot work."""
+    if not (math.isfinite(period_s) and 0.01 <= period_s <= MAX_PERIOD_S):
+        raise ValueError(f"--period must be between 0.01 and {MAX_PERIOD_S:g} s, got {period_s:g}")
+    if master_timeout_s is None:
+        return
+    cap_s = max_master_timeout_s(speedup)
+    if not (math.isfinite(master_timeout_s) and 0 < master_timeout_s <= cap_s):
+        raise ValueError(f"--master-timeout must be > 0 and at most {cap_s:g} s, got {master_timeout_s:g}")
+    if master_timeout_s <= period_s:
+        raise ValueError(
+            f"--master-timeout {master_timeout_s:g} s is not longer than the --period {period_s:g} s: the "
+            "master would be lost between two of its packets"
+        )
 
 
 @dataclass(frozen=True)
@@ -118,6 +163,11 @@ class RunSettings:
             )
         missions.load_mission(missions.find_mission(self.mission))
         transport.parse_endpoint(self.broadcast)
+        check_timing(self.period_s, self.master_timeout_s, self.speedup)
+        formation = formations.get_formation(self.formation)
+        offsets = formation.body_offsets(self.followers + 1, self.spacing_m)
+        offsets = offsets - offsets[formation.master_slot(self.followers + 1)]
+        check_geometry(self.safety, self.spacing_m, self.takeoff_alt_m, offsets)
         for name in ("landing_spacing_m", "lost_action_after_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0 if name == "lost_action_after_s" else value > 0):
@@ -327,6 +377,11 @@ class VirtualResult:
     sim_time_s: float
     wall_time_s: float
     exit_codes: dict[str, int]
+    """Per node; :data:`EXIT_TIME_LIMIT` for a node still flying when the time limit was reached."""
+    time_limit_s: float | None = None
+    """The simulated-time limit, when the flight hit it (else None)."""
+    interrupted: bool = False
+    """Stopped by Ctrl-C (``stop_on_sigint``)."""
 
 
 async def fly_virtual_async(
@@ -336,6 +391,7 @@ async def fly_virtual_async(
     bus: transport.MemoryBus | None = None,
     during: Callable[[Any, transport.MemoryBus, dict[str, Any]], Coroutine[Any, Any, None]] | None = None,
     keep_logs: bool = True,
+    stop_on_sigint: bool = False,
 ) -> VirtualResult:
     """Fly the swarm in this event loop (run it on :class:`swarm_follow.vtime.VirtualTimeLoop`).
 
@@ -343,6 +399,9 @@ async def fly_virtual_async(
     nodes)`` runs beside the flight (fault injection: outages, a spoofer, killing a node) and is cancelled
     when the flight ends. ``nodes`` maps "master" and each follower's sysid to its node once it exists.
     ``keep_logs=False`` logs nothing (long soaks: the frames and the summary are then empty).
+    A flight still going at ``max_sim_time_s`` is stopped: its nodes get :data:`EXIT_TIME_LIMIT` and
+    ``time_limit_s`` is set. ``stop_on_sigint``: Ctrl-C stops the flight the same way (``interrupted``),
+    keeping the logs flown so far.
     """
     from swarm_follow.clock import Clock
     from swarm_follow.mavlink.vehicle import Vehicle
@@ -375,6 +434,7 @@ async def fly_virtual_async(
     duration_s = getattr(mission, "duration_s", 600.0)
     limit_s = max_sim_time_s if max_sim_time_s is not None else duration_s + 400.0
     logs: dict[str, MemoryLog] = {"master": MemoryLog()}
+    hit_limit_s: float | None = None
     nodes: dict[str, Any] = {}
     codes: dict[str, int] = {}
 
@@ -399,16 +459,35 @@ async def fly_virtual_async(
         side = tg.create_task(during(world, bus, nodes)) if during is not None else None
         tasks = [tg.create_task(fly("master", 0))]
         tasks += [tg.create_task(fly(f"{k + 2}", k + 1)) for k in range(settings.followers)]
+        interrupted: list[bool] = []
+
+        def interrupt() -> None:
+            interrupted.append(True)
+            for task in tasks:
+                task.cancel()
+
+        if stop_on_sigint:
+            loop.add_signal_handler(signal.SIGINT, interrupt)
         try:
             async with asyncio.timeout(limit_s):
                 await asyncio.gather(*tasks)
         except TimeoutError:
+            hit_limit_s = limit_s
             for task in tasks:
                 task.cancel()
+        except asyncio.CancelledError:
+            if not interrupted:
+                raise
         finally:
+            if stop_on_sigint:
+                loop.remove_signal_handler(signal.SIGINT)
             sim_task.cancel()
             if side is not None:
                 side.cancel()
+    if hit_limit_s is not None or interrupted:
+        code = EXIT_TIME_LIMIT if hit_limit_s is not None else EXIT_INTERRUPTED
+        for name in ["master", *(f"{k + 2}" for k in range(settings.followers))]:
+            codes.setdefault(name, code)
     master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs)
     stats = {name: node.stats for name, node in nodes.items() if name != "master"}
     return VirtualResult(
@@ -419,6 +498,8 @@ async def fly_virtual_async(
         sim_time_s=loop.time() - start_s,
         wall_time_s=time.perf_counter() - wall_start_s,
         exit_codes=codes,
+        time_limit_s=hit_limit_s,
+        interrupted=bool(interrupted),
     )
 
 
@@ -429,21 +510,26 @@ def fly_virtual(
     bus: transport.MemoryBus | None = None,
     during: Callable[[Any, transport.MemoryBus, dict[str, Any]], Coroutine[Any, Any, None]] | None = None,
     keep_logs: bool = True,
+    stop_on_sigint: bool = False,
 ) -> VirtualResult:
     """:func:`fly_virtual_async` on a fresh virtual-time loop."""
     from swarm_follow.vtime import run_virtual
 
-    return run_virtual(
-        fly_virtual_async(
-            settings, max_sim_time_s=max_sim_time_s, bus=bus, during=during, keep_logs=keep_logs
-        )
-    )
+    flight = fly_virtual_async(
+        settings, max_sim_time_s=max_sim_time_s, bus=bus, during=during, keep_logs=keep_logs,
+        stop_on_sigint=stop_on_sigint,
+    )  # fmt: skip
+    return run_virtual(flight)
 
 
-def run_virtual_swarm(settings: RunSettings) -> int:
-    """``swarm-follow run --virtual``: fly in virtual time, write the run folder, print the summary."""
-    result = fly_virtual(settings)
+def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = None) -> int:
+    """``swarm-follow run --virtual``: fly in virtual time, write the run folder, print the summary.
+
+    The run folder is created (so proven writable) before the flight. Exit code 0 when every node landed,
+    1 when one failed, 1 with a line saying so when the time limit stopped the flight, 130 on Ctrl-C (the
+    flight so far is written first)."""
     folder = runlog.RunFolder(settings.log_root, name=f"{settings.formation}_virtual")
+    result = fly_virtual(settings, max_sim_time_s=max_sim_time_s, stop_on_sigint=True)
     result.master.to_csv(folder.path(runlog.MASTER_LOG), index=False)
     for name, df in result.followers.items():
         df.to_csv(folder.path(runlog.follower_log_name(name)), index=False)
@@ -456,12 +542,26 @@ def run_virtual_swarm(settings: RunSettings) -> int:
             "wall_time_s": result.wall_time_s,
         },
     )
-    write_extras(runlog.load_run(folder.directory))
+    try:
+        write_extras(runlog.load_run(folder.directory))
+    except (runlog.RunLogError, ValueError, KeyError):
+        if not (result.interrupted or result.time_limit_s is not None):
+            raise
+    if result.interrupted:
+        print(f"swarm-follow: interrupted after {result.sim_time_s:.0f} s of simulated time; the flight so far is in "
+              f"{folder.directory}", file=sys.stderr)  # fmt: skip
+        return EXIT_INTERRUPTED
     print(format_summary(result.summary))
     print(
         f"flew {result.sim_time_s:.0f} s of simulated time in {result.wall_time_s:.1f} s; run folder: "
         f"{folder.directory}"
     )
+    if result.time_limit_s is not None:
+        names = ["master", *(f"{k + 2}" for k in range(settings.followers))]
+        flying = [name for name in names if result.exit_codes.get(name) == EXIT_TIME_LIMIT]
+        print(f"swarm-follow: error: the flight hit its time limit of {result.time_limit_s:.0f} s simulated with "
+              f"{', '.join(flying)} still flying (mission never ends?)", file=sys.stderr)  # fmt: skip
+        return 1
     return 0 if all(code == 0 for code in result.exit_codes.values()) else 1
 
 

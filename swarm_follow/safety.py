@@ -95,6 +95,8 @@ from swarm_follow.controllers import Command
 
 __all__ = [
     "LOST_ACTIONS",
+    "MAX_MASTER_TIMEOUT_S",
+    "MAX_PERIOD_S",
     "FenceBreach",
     "Intervention",
     "LostMasterMonitor",
@@ -865,9 +867,16 @@ class Transition:
     reason: str
 
 
+MAX_MASTER_TIMEOUT_S = 5.0
+"""The lost-master timeout never exceeds this (real seconds), whatever the broadcast period."""
+MAX_PERIOD_S = 2.0
+"""The longest master broadcast period the swarm accepts (the thesis flew 1 s)."""
+
+
 def default_master_timeout_s(period_s: float) -> float:
-    """The issue's default master timeout: three broadcast periods, at least 0.5 s."""
-    return max(0.5, 3.0 * _finite(period_s, "period_s"))
+    """The default master timeout: three broadcast periods, at least 0.5 s, at most
+    :data:`MAX_MASTER_TIMEOUT_S` (a huge period must not disable the lost-master failsafe)."""
+    return min(MAX_MASTER_TIMEOUT_S, max(0.5, 3.0 * _finite(period_s, "period_s")))
 
 
 @dataclass

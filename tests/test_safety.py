@@ -447,6 +447,7 @@ def test_monitor_validation_and_default_timeout() -> None:
         LostMasterMonitor(1.0, math.nan)
     assert default_master_timeout_s(0.1) == 0.5
     assert default_master_timeout_s(1.0) == 3.0
+    assert default_master_timeout_s(1e9) == 5.0  # issue 16 row 4: a huge period keeps the failsafe
 
 
 # --- commands of either kind ---------------------------------------------------------------------

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import random
 import struct
 from pathlib import Path
@@ -421,8 +422,24 @@ def test_load_key_errors(tmp_path: Path) -> None:
     empty.write_bytes(b"")
     with pytest.raises(KeyFileError, match="at least 16"):
         load_key(empty)
-    with pytest.raises(KeyFileError, match="cannot read"):
+    with pytest.raises(KeyFileError, match="not a regular file"):
         load_key(tmp_path)  # a directory
+
+
+def test_load_key_refuses_what_would_hang_or_exhaust_memory(tmp_path: Path) -> None:
+    """Row 8 of issue 16: a FIFO hung the node, /dev/zero gave MemoryError; over 4 KiB is refused."""
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    with pytest.raises(KeyFileError, match="not a regular file"):
+        load_key(fifo)
+    with pytest.raises(KeyFileError, match="not a regular file"):
+        load_key("/dev/zero")
+    big = tmp_path / "big"
+    big.write_text("ab" * 2049)
+    with pytest.raises(KeyFileError, match="4098 bytes; at most 4096"):
+        load_key(big)
+    big.write_text("ab" * 2048)
+    assert len(load_key(big)) == 2048
 
 
 # -------------------------------------------------------------------------------------- PacketFilter

@@ -8,6 +8,7 @@ controller as much as under ``swarm-follow run``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import signal
 import sys
@@ -29,6 +30,10 @@ log = logging.getLogger("swarm_follow.process")
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
+
+
+class NodeStartError(Exception):
+    """The node cannot start (its flight controller unreachable, its state unreadable): one line, exit 2."""
 
 
 @dataclass(frozen=True)
@@ -56,8 +61,12 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
     csv = None
     tlogs: list[tlog.TlogWriter] = []
     try:
-        async with Vehicle.connect(options.connect) as vehicle:
-            await vehicle.wait_heartbeat(timeout_s=clock.to_loop_s(30.0))
+        async with contextlib.AsyncExitStack() as stack:
+            try:
+                vehicle = await stack.enter_async_context(Vehicle.connect(options.connect))
+                await vehicle.wait_heartbeat(timeout_s=clock.to_loop_s(30.0))
+            except (OSError, TimeoutError) as exc:  # ConnectionError is an OSError
+                raise NodeStartError(f"--connect {options.connect}: {exc or 'no heartbeat'}") from None
             if options.log_dir is not None:
                 folder = RunFolder(options.log_dir)
                 name = options.name or ("master" if role == "master" else f"follower_{vehicle.system_id}")
@@ -76,8 +85,7 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
                 try:
                     freshness = NodeFreshness(path, options.key, gps_time_us=_gps_time_us(vehicle))
                 except FreshnessError as exc:
-                    log.error("%s", exc)
-                    return EXIT_USAGE
+                    raise NodeStartError(str(exc)) from None
             io = NodeIO(
                 vehicle=vehicle,
                 publisher=publisher,
@@ -129,6 +137,9 @@ def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | 
         loop.add_signal_handler(signum, _stop, signum)
     try:
         return loop.run_until_complete(main)
+    except NodeStartError as exc:
+        print(f"swarm-follow: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except asyncio.CancelledError:
         return EXIT_TERMINATED if got and got[0] == signal.SIGTERM else EXIT_INTERRUPTED
     finally:
