@@ -670,7 +670,15 @@ def compare_runs(run_dirs: Sequence[str | Path], out_dir: str | Path) -> Compare
 def report_command(run_dir: Path, compare: list[Path] | None = None, out: Path | None = None) -> int:
     """``swarm-follow report RUN_DIR [--compare RUN ...] [--out DIR]``: print the files written; 0 on success.
 
-    Raises :class:`ReportError` (a ValueError, one line) for a bad run folder."""
+    Raises :class:`ReportError` (a ValueError, one line) for a bad run folder or an unwritable output
+    folder (checked before anything is drawn)."""
+    from swarm_follow.runlog import check_writable_dir
+
+    if out is not None:
+        try:
+            check_writable_dir(out)
+        except OSError as exc:
+            raise ReportError(f"--out: {exc}") from None
     files = make_report(run_dir, out)
     for path in files.all_files():
         print(path)

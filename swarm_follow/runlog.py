@@ -318,14 +318,14 @@ def check_writable_dir(directory: str | Path) -> None:
     line otherwise (an existing file, a read-only folder): checked before flying, not after."""
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
-        raise NotADirectoryError(f"log folder {os.fspath(directory)!r} is an existing file, not a folder")
+        raise NotADirectoryError(f"{os.fspath(directory)!r} is an existing file, not a folder")
     probe = directory / f".write-probe-{os.getpid()}"
     try:
         directory.mkdir(parents=True, exist_ok=True)
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise OSError(f"log folder {os.fspath(directory)!r} is not writable: {exc.strerror or exc}") from None
+        raise OSError(f"folder {os.fspath(directory)!r} is not writable: {exc.strerror or exc}") from None
 
 
 class RunFolder:

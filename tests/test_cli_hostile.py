@@ -169,3 +169,10 @@ def test_ctrl_c_in_a_virtual_run_writes_what_it_has_and_exits_130(tmp_path: Path
     (folder,) = tmp_path.glob("*_virtual")
     assert (folder / "master.csv").stat().st_size > 1000
     assert (folder / "follower_2.csv").exists() and (folder / "summary.json").exists()
+
+
+def test_report_into_an_existing_file_is_one_line(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """Row 8: ``report --out existing_file`` gave a traceback."""
+    a_file = tmp_path / "existing_file"
+    a_file.write_text("")
+    one_error_line(capsys, ["report", str(tmp_path), "--out", str(a_file)], "--out", "existing file")
