@@ -597,6 +597,8 @@ class SimCopter:
         """Why arming would be refused now (the STATUSTEXT after "PreArm: "), or None."""
         if not self.ready:
             return "Need Position Estimate"
+        if not 1000 <= self.params["ANGLE_MAX"] <= 8000:
+            return "Check ANGLE_MAX"  # AP_Arming_Copter::parameter_checks
         return None
 
     # ------------------------------------------------------------------ commands (return True on success)
@@ -923,7 +925,8 @@ class SimCopter:
             g = self._guided
             if self.landed and g.submode != "takeoff":
                 return tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn  # type: ignore[return-value]
-            timed_out = (self.time_s - g.update_time_s) > params["GUID_TIMEOUT"]
+            # ModeGuided::get_timeout_ms(): MAX(GUID_TIMEOUT, 0.1) s, so a timeout ≤ 0 cannot ignore every command
+            timed_out = (self.time_s - g.update_time_s) > max(params["GUID_TIMEOUT"], 0.1)
             if g.submode == "takeoff":
                 if abs(self.pos[2] - g.pos_ned_m[2]) < 0.1 and abs(self.vel[2]) < 0.2:
                     self._guided = _Guided(submode="pos", pos_ned_m=g.pos_ned_m, update_time_s=self.time_s)
@@ -951,6 +954,11 @@ class SimCopter:
                     self._traj_vel[1] + acc[1] * dt_s,
                     self._traj_vel[2] + acc[2] * dt_s,
                 )
+            # the position controller's vertical limits hold for velocity targets too: climb at most
+            # WPNAV_SPEED_UP, descend at most WPNAV_SPEED_DN, vertical acceleration at most WPNAV_ACCEL_Z
+            accel_z = max(params["WPNAV_ACCEL_Z"] / 100.0, 0.1)
+            vel = (vel[0], vel[1], max(-speed_up, min(speed_dn, vel[2])))
+            acc = (acc[0], acc[1], max(-accel_z, min(accel_z, acc[2])))
             return None, vel, acc, math.inf, math.inf, math.inf
         if m in (CopterMode.LOITER, CopterMode.BRAKE, CopterMode.POSHOLD):
             return self._hold_pos, zero, zero, speed_h, speed_up, speed_dn

@@ -369,7 +369,7 @@ class MavlinkEndpoint:
         if not self._for_us(msg):
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        result = self._command(msg.command, p, None, msg)
+        result = self._command_acked(msg.command, p, None, msg)
         if result is not None:
             self._ack(msg.command, result, msg)
 
@@ -377,9 +377,17 @@ class MavlinkEndpoint:
         if not self._for_us(msg):
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        result = self._command(msg.command, p, msg.frame, msg)
+        result = self._command_acked(msg.command, p, msg.frame, msg)
         if result is not None:
             self._ack(msg.command, result, msg)
+
+    def _command_acked(self, command: int, p: tuple[float, ...], frame: int | None, msg: Any) -> int | None:
+        """:meth:`_command`, with a parameter no command can take (NaN or ±inf where an integer is meant,
+        e.g. REQUEST_MESSAGE's message id) answered MAV_RESULT_FAILED instead of a traceback and no ACK."""
+        try:
+            return self._command(command, p, frame, msg)
+        except (ValueError, OverflowError):
+            return M.MAV_RESULT_FAILED
 
     def _command(self, command: int, p: tuple[float, ...], frame: int | None, msg: Any) -> int | None:
         c = self.copter

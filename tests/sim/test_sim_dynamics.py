@@ -266,3 +266,38 @@ def test_guid_options_bit4_drops_position_feedback_in_velocity_control() -> None
 
     assert abs(drift_after_push(0)) < 0.1  # position loop pulls it back to the integrated target
     assert drift_after_push(16) == pytest.approx(2.0, abs=0.1)  # velocity loop only: it stays where pushed
+
+
+def test_velocity_targets_climb_and_descend_no_faster_than_wpnav_speed_up_and_dn() -> None:
+    """Issue 16 row 7: vz = 1e6 accelerated without bound (a master hit the ground at 6.3 m/s)."""
+    c = flying()
+    fastest_up = 0.0
+    for _ in range(20):  # 4 s of 1e6 m/s up
+        vel(c, 0.0, 0.0, -1e6)
+        for _ in range(10):
+            c.step(DT)
+            fastest_up = max(fastest_up, -c.vel[2])
+    fastest_down = 0.0
+    for _ in range(20):  # 4 s of 1e6 m/s down
+        vel(c, 0.0, 0.0, 1e6)
+        for _ in range(10):
+            c.step(DT)
+            fastest_down = max(fastest_down, c.vel[2])
+    assert fastest_down == pytest.approx(1.5, abs=0.1)  # WPNAV_SPEED_DN 150 cm/s
+    assert fastest_up == pytest.approx(2.5, abs=0.1)  # WPNAV_SPEED_UP 250 cm/s
+
+
+def test_guid_timeout_at_or_below_zero_is_the_minimum_and_angle_max_out_of_range_refuses_arming() -> None:
+    """Row 9: GUID_TIMEOUT ≤ 0 made every guided command ignored; ANGLE_MAX -1 was accepted."""
+    c = flying()
+    c.set_param("GUID_TIMEOUT", -5.0)
+    vel(c, 3.0, 0.0)
+    run(c, 0.05)  # within ArduPilot's 0.1 s minimum the command is flown
+    assert c._guided.vel_ned_m_s[0] == 3.0 and c._mode_targets(DT)[1][0] == 3.0
+    c = SimCopter(39.4825, -0.3465, 10.0)
+    c.step(DT)
+    c.set_param("ANGLE_MAX", -1)
+    assert c.set_mode(CopterMode.GUIDED) and not c.arm()
+    assert c.prearm_failure() == "Check ANGLE_MAX"
+    c.set_param("ANGLE_MAX", 3000)
+    assert c.arm()

@@ -517,3 +517,17 @@ def test_ten_vehicles_for_60_s_each_commanded_independently() -> None:
 
     run_virtual(main())
     assert world.time_s >= 60.0
+
+
+def test_a_command_with_a_nan_where_an_integer_belongs_is_acked_failed() -> None:
+    """Issue 16 row 9: REQUEST_MESSAGE with a NaN param left a traceback in the simulator's log, no ACK."""
+
+    async def scenario(world: SimWorld, gcs: SimGcs) -> None:
+        nan = float("nan")
+        assert await gcs.command(M.MAV_CMD_REQUEST_MESSAGE, nan) == M.MAV_RESULT_FAILED
+        assert await gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, float("inf"), 1000) == M.MAV_RESULT_FAILED
+        assert await gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == (
+            M.MAV_RESULT_ACCEPTED
+        )  # the endpoint lives on
+
+    fly(scenario)
