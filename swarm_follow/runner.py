@@ -293,12 +293,18 @@ def write_extras(run: runlog.Run) -> None:
 
 
 def format_summary(per_follower: dict[str, dict[str, Any]]) -> str:
+    """The console table; a follower whose node died is marked (``node_died``: exit code and when)."""
     lines = [f"{'follower':>9} {'RMS m':>8} {'p95 m':>8} {'max m':>8} {'min sep m':>10}"]
     for name, s in per_follower.items():
-        lines.append(
+        line = (
             f"{name:>9} {s.get('rms_error_m', math.nan):8.2f} {s.get('p95_error_m', math.nan):8.2f} "
             f"{s.get('max_error_m', math.nan):8.2f} {s.get('min_separation_m', math.nan):10.1f}"
         )
+        died = s.get("node_died")
+        if died:
+            line += (f"  NODE DIED (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: its metrics "
+                     "stop there, its copter flew on")  # fmt: skip
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -596,6 +602,8 @@ class RealtimeRun:
         self.sim: _Child | None = None
         self.nodes: list[_Child] = []
         self.interrupted = False
+        self.died: dict[str, dict[str, float]] = {}
+        """Nodes that exited non-zero on their own: exit code and simulated seconds into the run."""
         self.status: dict[int, Any] = {}
 
     async def _spawn(self, name: str, argv: list[str], *, stdout_pipe: bool = False) -> _Child:
@@ -793,9 +801,15 @@ class RealtimeRun:
         mission = missions.load_mission(missions.find_mission(s.mission))
         budget_s = (getattr(mission, "duration_s", 600.0) + 300.0) / s.speedup
         codes: dict[str, int] = {}
+        start_s = time.monotonic()
 
         async def wait(child: _Child) -> None:
-            codes[child.name] = await child.process.wait()
+            codes[child.name] = code = await child.process.wait()
+            if code != 0 and not self.interrupted:
+                after_s = (time.monotonic() - start_s) * s.speedup
+                self.died[child.name] = {"exit_code": code, "after_s": round(after_s, 1)}
+                print(f"swarm-follow: node {child.name} died (exit {code}) {after_s:.0f} s into the run",
+                      file=sys.stderr)  # fmt: skip
 
         try:
             async with asyncio.timeout(budget_s):
@@ -888,8 +902,13 @@ class RealtimeRun:
             "settings": self.settings.describe(),
             "plan": {"follower_slots": self.plan.follower_slots},
             "exit_codes": codes,
+            "nodes_died": self.died,
             "followers": per_follower,
         }
+        for name, died in self.died.items():
+            key = name.removeprefix("follower_")
+            if key in per_follower:
+                per_follower[key]["node_died"] = died
         self.folder.write_json(runlog.SUMMARY_JSON, summary)
         write_extras(run)
         print(format_summary(per_follower))

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import psutil
 
 from tests.helpers import free_base_port, free_udp_port, processes_mentioning
 
@@ -100,3 +101,39 @@ def test_ctrl_c_brakes_every_follower_and_leaves_nothing(tmp_path: Path) -> None
         text = (folder / "logs" / f"{name}.log").read_text()
         assert "braking" in text, text[-2000:]
     assert processes_mentioning(str(tmp_path)) == []
+
+
+def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> None:
+    """Issue 16 row 10: a follower killed mid-run was listed with ordinary-looking metrics."""
+    mission = tmp_path / "short.csv"
+    mission.write_text("time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg\n0,0,0,0,0\n2,0,0,0,0\n4,3,0,0,0\n20,3,0,0,0\n"
+                       "22,0,0,0,0\n24,0,0,0,0\n")  # fmt: skip
+    runs = tmp_path / "runs"
+    args = [*_run_args(runs, 2), "--mission", str(mission)]
+    base_port = int(args[args.index("--base-port") + 1])
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        victim: int | None = None
+        while time.monotonic() < deadline and victim is None:
+            time.sleep(1.0)
+            logs = list(runs.glob("*/follower_3.csv"))
+            if logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any():
+                connect = f"tcp:127.0.0.1:{base_port + 20}"
+                victim = next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
+                              if connect in c.cmdline() and "follower" in c.cmdline())  # fmt: skip
+        assert victim is not None, "follower 3 never started following"
+        os.kill(victim, signal.SIGKILL)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, out + err
+    summary = json.loads((_run_folder(runs) / "summary.json").read_text())
+    assert summary["nodes_died"]["follower_3"]["exit_code"] == -9
+    assert summary["followers"]["3"]["node_died"]["after_s"] > 0
+    assert "node_died" not in summary["followers"]["2"]
+    (row,) = [line for line in out.splitlines() if line.split()[:1] == ["3"]]
+    assert "NODE DIED (exit -9)" in row
+    assert "node follower_3 died (exit -9)" in err
