@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pandas as pd
-import psutil
 
 from tests.helpers import free_base_port, free_udp_port, processes_mentioning
 
@@ -103,6 +102,18 @@ def test_ctrl_c_brakes_every_follower_and_leaves_nothing(tmp_path: Path) -> None
     assert processes_mentioning(str(tmp_path)) == []
 
 
+def _command_lines() -> list[tuple[int, list[str]]]:
+    """(pid, argv) of every process readable in /proc (no truncation, unlike ``ps`` into a pipe)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                out.append((int(entry.name), (entry / "cmdline").read_bytes().decode().split("\0")))
+            except OSError:
+                continue
+    return out
+
+
 def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> None:
     """Issue 16 row 10: a follower killed mid-run was listed with ordinary-looking metrics."""
     mission = tmp_path / "short.csv"
@@ -120,8 +131,7 @@ def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> N
             logs = list(runs.glob("*/follower_3.csv"))
             if logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any():
                 connect = f"tcp:127.0.0.1:{base_port + 20}"
-                victim = next(c.pid for c in psutil.Process(proc.pid).children(recursive=True)
-                              if connect in c.cmdline() and "follower" in c.cmdline())  # fmt: skip
+                victim = next(pid for pid, argv in _command_lines() if connect in argv and "follower" in argv)
         assert victim is not None, "follower 3 never started following"
         os.kill(victim, signal.SIGKILL)
         out, err = proc.communicate(timeout=300)
