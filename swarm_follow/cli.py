@@ -54,7 +54,8 @@ LandingSpacing = Annotated[
     typer.Option(help="Spacing of the landing formation the followers land in, m (≥ spacing: in place)."),
 ]
 MasterTimeout = Annotated[
-    float | None, typer.Option(help="Hold after this long without the master, s (default 3 periods, ≥ 0.5).")
+    float | None,
+    typer.Option(help="Hold after this long without the master, s (default 3 periods, 0.5..5; at most 5)."),
 ]
 LostAction = Annotated[str, typer.Option(help="hold, land or rtl when the master stays lost.")]
 LostActionAfter = Annotated[float, typer.Option(help="Seconds of holding before the lost action.")]
@@ -202,7 +203,7 @@ def run(
     mission: Annotated[str, typer.Option(help="Master flight: a name in missions/ or a file path.")] = (
         "upv_followme"
     ),
-    period: Annotated[float, typer.Option(help="Master broadcast period, s.")] = 0.1,
+    period: Annotated[float, typer.Option(help="Master broadcast period, s (0.01..2).")] = 0.1,
     controller: Annotated[str, typer.Option(help="Follower law (see `swarm-follow laws`).")] = "ffpid",
     estimator: Annotated[str, typer.Option(help="Master estimator (see `swarm-follow laws`).")] = "kalman",
     backend: Annotated[str, typer.Option(help="embedded (built-in simulator) or ardupilot (SITL).")] = (

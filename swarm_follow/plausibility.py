@@ -28,7 +28,9 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from swarm_follow import geo, wire
+from swarm_follow import wire
+
+_EARTH_RADIUS_M = 6_371_008.8
 
 REASONS = ("implausible_speed", "implausible_jump", "far_from_home", "quarantine")
 
@@ -121,12 +123,12 @@ class PlausibilityGate:
         ):
             return "implausible_speed"
         far_m = limits.max_home_distance_m
-        if home is not None and geo.distance_m(home[0], home[1], packet.lat_deg, packet.lon_deg) > far_m:
+        if home is not None and _distance_m(home[0], home[1], packet.lat_deg, packet.lon_deg) > far_m:
             return "far_from_home"
         last = self._last
         if last is not None:
             dt_s = max(0.0, now_s - last.time_s)
-            horizontal_m = float(geo.distance_m(last.lat_deg, last.lon_deg, packet.lat_deg, packet.lon_deg))
+            horizontal_m = _distance_m(last.lat_deg, last.lon_deg, packet.lat_deg, packet.lon_deg)
             jump_m = math.hypot(horizontal_m, packet.alt_rel_m - last.alt_m)
             if jump_m > limits.max_speed_m_s * dt_s + limits.position_margin_m:
                 return "implausible_jump"
@@ -134,3 +136,14 @@ class PlausibilityGate:
             if dv > limits.max_accel_m_s2 * dt_s + limits.speed_margin_m_s:
                 return "implausible_jump"
         return None
+
+
+def _distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Great-circle distance (haversine, mean Earth radius): scalar and fast, for every packet of a flood
+    (within 0.5 % of the WGS84 distance, far below the gate's margins)."""
+    phi1, phi2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    h = (
+        math.sin((phi2 - phi1) / 2) ** 2
+        + math.cos(phi1) * math.cos(phi2) * math.sin(math.radians(lon2_deg - lon1_deg) / 2) ** 2
+    )
+    return 2 * _EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))

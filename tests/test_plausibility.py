@@ -61,3 +61,12 @@ def test_repeated_refusals_quarantine_the_master_until_they_stop() -> None:
 def test_bad_limits_are_refused(name: str) -> None:
     with pytest.raises(ValueError, match=name):
         PlausibilityLimits(**{name: 0.0})
+
+
+def test_the_gates_distance_agrees_with_wgs84() -> None:
+    from swarm_follow.plausibility import _distance_m
+
+    for north_m, east_m in ((10.0, 0.0), (0.0, 300.0), (5000.0, -5000.0)):
+        lat_deg, lon_deg = geo.offset_deg(HOME[0], HOME[1], north_m, east_m)
+        exact_m = float(geo.distance_m(HOME[0], HOME[1], lat_deg, lon_deg))
+        assert _distance_m(HOME[0], HOME[1], lat_deg, lon_deg) == pytest.approx(exact_m, rel=5e-3)
