@@ -368,3 +368,45 @@ def test_without_a_key_a_forged_master_far_away_is_refused_and_the_follower_hold
     phases = list(dict.fromkeys(during["phase"]))
     assert phases[-3:] == ["holding", "landing", "landed"], phases
     assert "repeated implausible master packets" in (swarm.tmp_path / "follower1.log").read_text()
+
+
+TWIN = r"""
+import socket, sys, time
+from swarm_follow import wire
+port, seconds, key = int(sys.argv[1]), float(sys.argv[2]), bytes.fromhex(open(sys.argv[3]).read())
+tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+sent, deadline = 0, time.monotonic() + seconds
+while time.monotonic() < deadline and sent < 1000:   # bounded: 10 Hz
+    sent += 1
+    packet = wire.StatePacket(sysid=1, role=wire.Role.FOLLOWER, seq=sent, time_boot_ms=4_000_000_000 + sent,
+                              utc_us=int(time.time() * 1e6) + 5_000_000, lat_e7=394825000, lon_e7=-3465000,
+                              alt_rel_m=20.0, slot_index=9)
+    tx.sendto(wire.encode(packet, key), ("127.255.255.255", port))
+    time.sleep(0.1)
+print(sent, flush=True)
+"""
+
+
+def test_a_key_holder_on_the_masters_sysid_locks_nobody_out_and_is_reported(swarm: Swarm) -> None:
+    """Row 2 of issue 16: tagged follower-role packets with sysid 1, a newer vehicle clock (and a stamp 5 s
+    ahead) made every real master packet fail as time_backwards; the follower held, then landed, and
+    nothing reported the collision. Per-(sysid, role) state keeps the master flowing; it is reported."""
+    key_file = swarm.tmp_path / "swarm.key"
+    key_file.write_text(bytes(range(32)).hex())
+    key = ["--key-file", str(key_file)]
+    swarm._spawn("master", "node", "master", *swarm.common(0), "--mission", str(swarm.mission),
+                 "--followers", "1", *key)  # fmt: skip
+    swarm.start_follower(1, *key)
+    swarm.wait_phase("follower1", "following", 120)
+    before = len(swarm.log("follower1"))
+    port = swarm.broadcast.rsplit(":", 1)[1]
+    twin = subprocess.run([sys.executable, "-c", TWIN, port, "5.0", str(key_file)], capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert twin.returncode == 0, twin.stderr
+    assert int(twin.stdout.split()[0]) > 30
+    during = swarm.log("follower1").iloc[before:]
+    assert during["sysid_collisions"].iloc[-1] == 1
+    assert (during["phase"] == "following").all(), list(dict.fromkeys(during["phase"]))
+    assert during["master_age_s"].max() < 1.0  # the real master's packets kept coming through
+    assert "sysid collision: sysid 1" in (swarm.tmp_path / "follower1.log").read_text()
