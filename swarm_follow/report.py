@@ -456,8 +456,17 @@ def _cell(value: Any, fmt: str) -> str:
 def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the summary table (one row per follower; ``–`` for missing values)."""
     header = ["follower", *(title for _, title, _ in _TABLE)]
-    rows = [[str(name), *(_cell(s.get(key), fmt) for key, _, fmt in _TABLE)] for name, s in summary.items()]
+    rows = [[_follower_label(name, s), *(_cell(s.get(key), fmt) for key, _, fmt in _TABLE)]
+            for name, s in summary.items()]  # fmt: skip
     return header, rows
+
+
+def _follower_label(name: str, s: Mapping[str, Any]) -> str:
+    """The follower's name; a node that died says so (its metrics stop there while its copter flew on)."""
+    died = s.get("node_died")
+    if not isinstance(died, Mapping):
+        return str(name)
+    return f"{name} (NODE DIED: exit {died.get('exit_code')}, {_cell(died.get('after_s'), '{:.0f}')} s in)"
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

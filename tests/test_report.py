@@ -240,3 +240,14 @@ def test_run_without_mission_phase_and_with_an_empty_follower_log(run_dir: Path,
     assert (
         "no mission phase logged" in files.markdown.read_text() and "(no metrics)" in files.html.read_text()
     )
+
+
+def test_a_follower_whose_node_died_is_marked_in_the_table() -> None:
+    """Issue 16 row 10: the report listed a dead follower with ordinary-looking metrics."""
+    summary = {
+        "2": {"rms_error_m": 0.5},
+        "3": {"rms_error_m": 0.4, "node_died": {"exit_code": -9, "after_s": 37.2}},
+    }
+    _, rows = report.summary_rows(summary)
+    assert rows[0][0] == "2"
+    assert rows[1][0] == "3 (NODE DIED: exit -9, 37 s in)"
