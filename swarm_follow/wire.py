@@ -2,11 +2,11 @@
 
 Pure code: no sockets, no clocks. :func:`encode` turns a validated :class:`StatePacket` into bytes,
 :func:`decode` turns *any* bytes into a :class:`StatePacket` or raises :class:`WireError` (and nothing else).
-:class:`PacketFilter` is the small stateful check a receiver applies after decoding (duplicates, replays,
-age).
+:class:`PacketFilter` is the small stateful check a receiver applies after decoding, per ``(sysid, role)``
+(duplicates, replays, freshness stamps, age, sysid collisions).
 
-Byte layout (version 3, little-endian ``struct`` format ``<2sBBBBBB I I Q i i 9f H H``)
--------------------------------------------------------------------------------------------
+Byte layout (version 3, little-endian ``struct`` format ``<2sBBBBBB I I Q i i 9f H B B``)
+---------------------------------------------------------------------------------------------
 
 ======  ====  =======  ======================  ===========================================================
 offset  size  type     field                   unit / meaning
