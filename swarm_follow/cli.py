@@ -37,6 +37,9 @@ ARDUPILOT_FOLLOW = "ardupilot-follow"
 """The baseline law that hands the follower to ArduPilot's own FOLLOW mode (SITL and real copters)."""
 
 EXIT_USAGE = 2
+MAX_CONTROL_RATE_HZ = 100.0
+"""Fastest follower control loop: ArduCopter's guided setpoints are consumed at its 400 Hz loop, but a
+companion computer's link carries far less."""
 
 # Options shared by `run` and `node follower` (the follower's safety layer and lost-master behaviour).
 MinSeparation = Annotated[float, typer.Option(help="Distance kept from every other copter, m.")]
@@ -64,7 +67,8 @@ FormationTurnRate = Annotated[
     ),
 ]
 MasterTimeout = Annotated[
-    float | None, typer.Option(help="Hold after this long without the master, s (default 3 periods, ≥ 0.5).")
+    float | None,
+    typer.Option(help="Hold after this long without the master, s (default 3 periods, 0.5..5; at most 5)."),
 ]
 LostAction = Annotated[str, typer.Option(help="hold, land or rtl when the master stays lost.")]
 LostActionAfter = Annotated[float, typer.Option(help="Seconds of holding before the lost action.")]
@@ -112,12 +116,13 @@ def _safety_config(
 
 
 def _master_timeout(master_timeout: float | None, period: float, speedup: float = 1.0) -> float:
-    from swarm_follow.runner import master_timeout_default_s
+    from swarm_follow.runner import check_timing, master_timeout_default_s
 
-    if master_timeout is None:
-        return master_timeout_default_s(period, speedup)
-    _check_positive("--master-timeout", master_timeout)
-    return master_timeout
+    try:
+        check_timing(period, master_timeout, speedup)
+    except ValueError as exc:
+        fail(str(exc))
+    return master_timeout_default_s(period, speedup) if master_timeout is None else master_timeout
 
 
 def _params(option: str, pairs: list[str] | None) -> dict[str, float]:
@@ -138,10 +143,24 @@ def _params(option: str, pairs: list[str] | None) -> dict[str, float]:
 KEY_FILE_ENV = "SWARM_FOLLOW_KEY_FILE"
 """Environment variable naming the pre-shared key file when ``--key-file`` is not given."""
 
+Insecure = Annotated[
+    bool,
+    typer.Option(help="Allow unauthenticated broadcasts off loopback (anyone on the network can steer)."),
+]
+StateDir = Annotated[
+    Path | None,
+    typer.Option(help="Replay-protection state (stamps sent, accepted), default KEY_FILE.state/."),
+]
+
+
+def _key_path(key_file: Path | None) -> Path | None:
+    if key_file is None and os.environ.get(KEY_FILE_ENV):
+        return Path(os.environ[KEY_FILE_ENV])
+    return key_file
+
 
 def _load_key(key_file: Path | None) -> bytes | None:
-    if key_file is None and os.environ.get(KEY_FILE_ENV):
-        key_file = Path(os.environ[KEY_FILE_ENV])
+    key_file = _key_path(key_file)
     if key_file is None:
         return None
     from swarm_follow import wire
@@ -150,6 +169,40 @@ def _load_key(key_file: Path | None) -> bytes | None:
         return wire.load_key(key_file)
     except (OSError, ValueError) as exc:
         fail(f"key file {key_file}: {exc}")
+
+
+def _key_notice(key: bytes | None, broadcast: str, insecure: bool, command: str) -> str | None:
+    """Unauthenticated broadcasts are for simulations on loopback; anywhere else they need ``--insecure``.
+    Returns the line to print once everything else is checked (None with a key)."""
+    if key is not None:
+        return None
+    from swarm_follow import transport
+
+    address = transport.parse_endpoint(broadcast)[0]
+    if address.startswith("127."):
+        return (f"swarm-follow {command}: state broadcasts unauthenticated (simulation on loopback {broadcast}; "
+                "give --key-file to sign them)")  # fmt: skip
+    if insecure:
+        return (f"swarm-follow {command}: WARNING: unauthenticated broadcasts on {broadcast} (--insecure): "
+                "anyone on that network can steer the swarm")  # fmt: skip
+    else:
+        fail(f"no key: state broadcasts on {broadcast} would be unauthenticated and anyone on that network could "
+             "steer the swarm; give --key-file (or $SWARM_FOLLOW_KEY_FILE), or --insecure")  # fmt: skip
+
+
+def _state_dir(key_file: Path | None, state_dir: Path | None, key: bytes | None) -> Path | None:
+    """The replay-protection state folder of a keyed node (checked writable now, before anything starts)."""
+    if key is None:
+        return None
+    from swarm_follow.freshness import FreshnessError, check_state_dir
+
+    key_path = _key_path(key_file)
+    folder = state_dir if state_dir is not None else Path(f"{key_path}.state")
+    try:
+        check_state_dir(folder)
+    except FreshnessError as exc:
+        fail(f"{exc} (--state-dir)")
+    return folder
 
 
 # ---------------------------------------------------------------------------------------------------- run
@@ -163,7 +216,7 @@ def run(
     mission: Annotated[str, typer.Option(help="Master flight: a name in missions/ or a file path.")] = (
         "upv_followme"
     ),
-    period: Annotated[float, typer.Option(help="Master broadcast period, s.")] = 0.1,
+    period: Annotated[float, typer.Option(help="Master broadcast period, s (0.01..2).")] = 0.1,
     controller: Annotated[str, typer.Option(help="Follower law (see `swarm-follow laws`).")] = "ffpid",
     estimator: Annotated[str, typer.Option(help="Master estimator (see `swarm-follow laws`).")] = "kalman",
     backend: Annotated[str, typer.Option(help="embedded (built-in simulator) or ardupilot (SITL).")] = (
@@ -184,6 +237,7 @@ def run(
     sitl_binary: Annotated[Path | None, typer.Option(help="ArduPilot arducopter binary (ardupilot).")] = None,
     quiet: Annotated[bool, typer.Option(help="No live status view.")] = False,
     gcs: Annotated[bool, typer.Option(help="Show the ground station as the live view.")] = False,
+    insecure: Insecure = False,
     master_timeout: MasterTimeout = None,
     lost_action: LostAction = "land",
     lost_action_after: LostActionAfter = 10.0,
@@ -209,8 +263,18 @@ def run(
         fail(f"--followers must be between 1 and 50, got {followers}")
     if backend not in ("embedded", "ardupilot"):
         fail(f"--backend must be embedded or ardupilot, got {backend!r}")
+    if virtual and backend != "embedded":
+        fail("--virtual flies the embedded simulator in virtual time; --backend ardupilot needs real time")
+    if virtual and gcs:
+        fail("--gcs shows a live ground station; a --virtual run has no real time to watch")
     if not 1024 <= base_port <= 65535 - 10 * (followers + 1):
         fail(f"--base-port {base_port} leaves no room for {followers + 1} vehicles")
+    key = _load_key(key_file)
+    try:
+        notice = _key_notice(key, broadcast, insecure, "run")
+    except ValueError as exc:
+        fail(f"--broadcast: {exc}")
+    _check_log_dir(log_dir)
     settings = runner.RunSettings(
         formation=formation,
         followers=followers,
@@ -222,7 +286,8 @@ def run(
         backend=backend,
         speedup=speedup,
         log_root=log_dir,
-        key=_load_key(key_file),
+        key=key,
+        insecure=insecure,
         broadcast=broadcast,
         base_port=base_port,
         takeoff_alt_m=takeoff_alt,
@@ -243,6 +308,8 @@ def run(
         settings.validate()
     except ValueError as exc:
         fail(str(exc))
+    if notice:
+        print(notice, file=sys.stderr)
     code = runner.run_virtual_swarm(settings) if virtual else runner.run_realtime_swarm(settings)
     raise typer.Exit(code)
 
@@ -267,6 +334,8 @@ def node_master(
     key_file: Annotated[
         Path | None, typer.Option(help="Pre-shared key to tag broadcasts (or $SWARM_FOLLOW_KEY_FILE).")
     ] = None,
+    state_dir: StateDir = None,
+    insecure: Insecure = False,
 ) -> None:
     """Publish the master's state (and fly it, with --mission)."""
     from swarm_follow import missions, transport
@@ -274,9 +343,11 @@ def node_master(
     from swarm_follow.nodes.process import ProcessOptions, run_node_process
 
     _check_positive("--period", period)
+    _master_timeout(None, period)
     _check_positive("--speedup", speedup)
     _check_positive("--takeoff-alt", takeoff_alt)
     _validate_connection(connect)
+    _check_log_dir(log_dir)
     try:
         transport.parse_endpoint(broadcast)
     except ValueError as exc:
@@ -290,9 +361,14 @@ def node_master(
     config = MasterConfig(
         period_s=period, mission=flight, takeoff_alt_m=takeoff_alt, expected_followers=followers
     )
+    key = _load_key(key_file)
+    notice = _key_notice(key, broadcast, insecure, "node master")
     options = ProcessOptions(
-        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=_load_key(key_file)
-    )
+        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
+        state_dir=_state_dir(key_file, state_dir, key),
+    )  # fmt: skip
+    if notice:
+        print(notice, file=sys.stderr)
     raise typer.Exit(run_node_process("master", options, config))
 
 
@@ -335,6 +411,8 @@ def node_follower(
     key_file: Annotated[
         Path | None, typer.Option(help="Pre-shared key to check broadcasts (or $SWARM_FOLLOW_KEY_FILE).")
     ] = None,
+    state_dir: StateDir = None,
+    insecure: Insecure = False,
 ) -> None:
     """Hold a formation slot around the master."""
     from swarm_follow import transport
@@ -349,8 +427,15 @@ def node_follower(
         ("--takeoff-alt", takeoff_alt),
     ):
         _check_positive(name, value)
+    if not 1.0 <= control_rate <= MAX_CONTROL_RATE_HZ:
+        fail(f"--control-rate must be between 1 and {MAX_CONTROL_RATE_HZ:g} Hz, got {control_rate:g}")
+    if not 2 <= uavs <= 255:
+        fail(f"--uavs must be between 2 and 255 (MAVLink system ids), got {uavs}")
+    if master_sysid is not None and not 1 <= master_sysid <= 255:
+        fail(f"--master-sysid must be a MAVLink system id 1..255, got {master_sysid}")
     safety_config = _safety_config(min_separation, altitude_floor, fence_radius, fence_max_alt, max_speed)
     _validate_connection(connect)
+    _check_log_dir(log_dir)
     try:
         transport.parse_endpoint(broadcast)
     except ValueError as exc:
@@ -379,14 +464,33 @@ def node_follower(
             formation_heading=formation_heading,
             formation_turn_rate_deg_s=formation_turn_rate,
         )
-        config.offset_body_m()
+        from swarm_follow.runner import check_geometry
+
+        check_geometry(safety_config, spacing, takeoff_alt, [config.offset_body_m()])
         FollowerNode.check_config(config)
     except ValueError as exc:
         fail(str(exc))
+    key = _load_key(key_file)
+    notice = _key_notice(key, broadcast, insecure, "node follower")
     options = ProcessOptions(
-        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=_load_key(key_file)
-    )
+        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
+        state_dir=_state_dir(key_file, state_dir, key),
+    )  # fmt: skip
+    if notice:
+        print(notice, file=sys.stderr)
     raise typer.Exit(run_node_process("follower", options, config))
+
+
+def _check_log_dir(log_dir: Path | None) -> None:
+    """The log folder must be writable before anything flies."""
+    if log_dir is None:
+        return
+    from swarm_follow.runlog import check_writable_dir
+
+    try:
+        check_writable_dir(log_dir)
+    except OSError as exc:
+        fail(f"--log-dir: {exc}")
 
 
 def _validate_connection(connect: str) -> None:
@@ -620,6 +724,7 @@ def main(argv: list[str] | None = None) -> int:
         print("swarm-follow: aborted", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
+        print("swarm-follow: interrupted", file=sys.stderr)
         return 130
     return int(result) if isinstance(result, int) else 0
 

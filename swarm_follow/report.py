@@ -458,7 +458,8 @@ def _cell(value: Any, fmt: str) -> str:
 def summary_rows(summary: Mapping[str, Mapping[str, Any]]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the summary table (one row per follower; ``–`` for missing values)."""
     header = ["follower", *(title for _, title, _ in _TABLE)]
-    rows = [[str(name), *(_cell(s.get(key), fmt) for key, _, fmt in _TABLE)] for name, s in summary.items()]
+    rows = [[_follower_label(name, s), *(_cell(s.get(key), fmt) for key, _, fmt in _TABLE)]
+            for name, s in summary.items()]  # fmt: skip
     return header, rows
 
 
@@ -475,6 +476,14 @@ def turn_table(summary_json: Any) -> tuple[list[str], list[list[str]]]:
         if isinstance(t, dict)
     ]  # fmt: skip
     return header, rows
+
+
+def _follower_label(name: str, s: Mapping[str, Any]) -> str:
+    """The follower's name; a node that died says so (its metrics stop there while its copter flew on)."""
+    died = s.get("node_died")
+    if not isinstance(died, Mapping):
+        return str(name)
+    return f"{name} (NODE DIED: exit {died.get('exit_code')}, {_cell(died.get('after_s'), '{:.0f}')} s in)"
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -692,7 +701,15 @@ def compare_runs(run_dirs: Sequence[str | Path], out_dir: str | Path) -> Compare
 def report_command(run_dir: Path, compare: list[Path] | None = None, out: Path | None = None) -> int:
     """``swarm-follow report RUN_DIR [--compare RUN ...] [--out DIR]``: print the files written; 0 on success.
 
-    Raises :class:`ReportError` (a ValueError, one line) for a bad run folder."""
+    Raises :class:`ReportError` (a ValueError, one line) for a bad run folder or an unwritable output
+    folder (checked before anything is drawn)."""
+    from swarm_follow.runlog import check_writable_dir
+
+    if out is not None:
+        try:
+            check_writable_dir(out)
+        except OSError as exc:
+            raise ReportError(f"--out: {exc}") from None
     files = make_report(run_dir, out)
     for path in files.all_files():
         print(path)

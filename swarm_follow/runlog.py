@@ -166,6 +166,8 @@ FOLLOWER_COLUMNS: tuple[Column, ...] = (
     _C("packets_received", "", "master packets received so far"),
     _C("packets_rejected", "", "packets rejected so far (auth, stale, duplicate, malformed)"),
     _C("packets_lost", "", "packets missing from the sequence so far"),
+    _C("packets_implausible", "", "master packets the plausibility gate refused so far (jumps, speeds, far)"),
+    _C("sysid_collisions", "", "sysids heard in two roles so far (two vehicles sharing one MAV_SYSID)"),
     _C("commands_sent", "", "setpoints sent to the vehicle so far"),
     _C("nearest_vehicle_m", "m", "distance to the nearest other vehicle this follower knows of"),
 )
@@ -315,6 +317,21 @@ def _nan_to_none(obj: Any) -> Any:
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
+def check_writable_dir(directory: str | Path) -> None:
+    """Create ``directory`` if needed and prove a file can be written in it; ``OSError`` with one clear
+    line otherwise (an existing file, a read-only folder): checked before flying, not after."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise NotADirectoryError(f"{os.fspath(directory)!r} is an existing file, not a folder")
+    probe = directory / f".write-probe-{os.getpid()}"
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OSError(f"folder {os.fspath(directory)!r} is not writable: {exc.strerror or exc}") from None
+
+
 class RunFolder:
     """A run's output directory.
 
@@ -325,6 +342,8 @@ class RunFolder:
 
     def __init__(self, root: str | Path, name: str | None = None) -> None:
         root = Path(root)
+        if root.exists() and not root.is_dir():
+            raise NotADirectoryError(f"log folder {os.fspath(root)!r} is an existing file, not a folder")
         if name is None:
             self.directory = root
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -558,7 +577,14 @@ def summarize_run(
         s["min_separation_t_s"] = sep_t
         s["mission_start_s"] = start_s
         s["mission_end_s"] = end_s
-        for counter in ("packets_received", "packets_rejected", "packets_lost", "commands_sent"):
+        for counter in (
+            "packets_received",
+            "packets_rejected",
+            "packets_lost",
+            "packets_implausible",
+            "sysid_collisions",
+            "commands_sent",
+        ):
             if counter in w and w[counter].notna().any():
                 s[counter] = int(w[counter].dropna().iloc[-1])
         if "master_age_s" in w and w["master_age_s"].notna().any():

@@ -226,3 +226,187 @@ def test_a_spoofing_process_on_the_port_never_moves_a_follower(swarm: Swarm) -> 
         assert len(following) > 10  # (the mission may end while the spoofer runs: then it lands)
         # In its slot the whole time the spoofer ran: the forged master 200 m away never pulled it.
         assert following["belief_error_m"].max() < 5.0
+
+
+RECORDER = r"""
+import socket, struct, sys, time
+mode, port, path = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+if mode == "record":   # the master's genuine tagged packets (88 bytes, role byte 1) with their times
+    seconds = float(sys.argv[4])
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+    rx.bind(("0.0.0.0", port))
+    rx.settimeout(0.2)
+    out, start, deadline = [], time.monotonic(), time.monotonic() + seconds
+    while time.monotonic() < deadline and len(out) < 5000:   # bounded in time and count
+        try:
+            data, _ = rx.recvfrom(2048)
+        except TimeoutError:
+            continue
+        if len(data) == 88 and data[4] == 1:
+            out.append(struct.pack("<dH", time.monotonic() - start, len(data)) + data)
+    open(path, "wb").write(b"".join(out))
+    print(len(out), flush=True)
+else:                  # replay them at their original spacing
+    blob, packets, at = open(path, "rb").read(), [], 0
+    while at < len(blob):
+        t, n = struct.unpack_from("<dH", blob, at)
+        packets.append((t, blob[at + 10 : at + 10 + n]))
+        at += 10 + n
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+    start = time.monotonic()
+    for t, data in packets:
+        time.sleep(max(0.0, start + t - packets[0][0] - time.monotonic()))
+        tx.sendto(data, ("127.255.255.255", port))
+    print(len(packets), flush=True)
+"""
+
+
+def test_replayed_master_packets_after_a_silence_never_move_a_follower_even_a_restarted_one(
+    swarm: Swarm,
+) -> None:
+    """Row 1 of issue 16: the master falls silent, an attacker replays its own tagged packets from seconds
+    earlier. Before the fix the follower took the first as a master restart and flew the stale track.
+    Now neither the follower that held through the silence nor one restarted meanwhile (its replay memory
+    persisted in the state folder) accepts one of them: the first holds and lands, the second hovers."""
+    key_file = swarm.tmp_path / "swarm.key"
+    key_file.write_text(bytes(range(32)).hex())
+    key = ["--key-file", str(key_file)]
+    master = swarm._spawn("master", "node", "master", *swarm.common(0), "--mission", str(swarm.mission),
+                          "--followers", "2", *key)  # fmt: skip
+    follower1 = swarm.start_follower(1, *key, "--lost-action-after", "60")
+    swarm.start_follower(2, *key, "--lost-action-after", "60")
+    swarm.wait_phase("follower1", "following", 120)
+    swarm.wait_phase("follower2", "following", 30)
+    port = swarm.broadcast.rsplit(":", 1)[1]
+    recording = swarm.tmp_path / "recording.bin"
+    recorder = subprocess.run([sys.executable, "-c", RECORDER, "record", port, str(recording), "2.5"],
+                              capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert recorder.returncode == 0, recorder.stderr
+    recorded = int(recorder.stdout.split()[0])
+    assert recorded > 30  # 10 Hz for 2.5 s
+    master.send_signal(signal.SIGKILL)  # the master falls silent
+    follower1.send_signal(signal.SIGKILL)  # and follower 1 restarts: its memory is only the state folder
+    master.wait(), follower1.wait()
+    silent_from = {"follower2": len(swarm.log("follower2"))}
+    swarm.start_follower(1, *key, "--no-takeoff", "--lost-action-after", "60", name="follower1b")
+    swarm.wait_phase("follower1b", "waiting", 60)
+    replay = subprocess.run([sys.executable, "-c", RECORDER, "replay", port, str(recording)],
+                            capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    time.sleep(1.0)
+    restarted = swarm.log("follower1b")
+    assert restarted["packets_rejected"].iloc[-1] >= 0.9 * recorded  # every replayed packet refused
+    assert (restarted["phase"] != "following").all()  # hovering, waiting for a real master
+    assert swarm.procs["follower2"].wait(timeout=120) == 0
+    after = swarm.log("follower2").iloc[silent_from["follower2"] :]
+    phases = list(dict.fromkeys(after["phase"]))
+    assert "following" not in phases[1:], phases  # (a row or two may predate the silence)
+    assert phases[-3:] == ["holding", "landing", "landed"], phases
+    assert after["packets_rejected"].iloc[-1] - after["packets_rejected"].iloc[0] >= 0.9 * recorded
+
+
+FAR_SPOOFER = r"""
+import socket, struct, sys, time
+port, seconds = int(sys.argv[1]), float(sys.argv[2])
+rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+rx.bind(("0.0.0.0", port))
+rx.settimeout(0.5)
+tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+tx.bind(("0.0.0.0", 0))
+own_port = tx.getsockname()[1]
+sent, deadline = 0, time.monotonic() + seconds
+while time.monotonic() < deadline and sent < 20000:   # bounded in time and count
+    try:
+        data, source = rx.recvfrom(2048)
+    except TimeoutError:
+        continue
+    if len(data) != 72 or data[4] != 1 or source[1] == own_port:
+        continue   # only the master's (untagged) packets, not our own forgeries
+    # Forged: the master's sysid, the next seq (so the real one would be a duplicate), then lat 89.9°,
+    # 500 m/s north, or 5 km north: each inside the wire's limits.
+    seq = struct.unpack_from("<I", data, 8)[0] + 1
+    for kind in range(3):
+        body = bytearray(data)
+        struct.pack_into("<I", body, 8, seq)
+        if kind == 0:
+            struct.pack_into("<i", body, 24, 899_000_000)
+        elif kind == 1:
+            struct.pack_into("<f", body, 36, 500.0)
+        else:
+            struct.pack_into("<i", body, 24, struct.unpack_from("<i", body, 24)[0] + 450_000)
+        tx.sendto(bytes(body), ("127.255.255.255", port))
+        sent += 1
+print(sent, flush=True)
+"""
+
+
+def test_without_a_key_a_forged_master_far_away_is_refused_and_the_follower_holds(swarm: Swarm) -> None:
+    """Row 3 of issue 16: unkeyed, master-role packets with the master's sysid, seq + 1 and lat 89.9° were
+    accepted and the follower flew north at its speed cap. The plausibility gate refuses them (and the
+    500 m/s and 5 km-jump variants); repeated refusals make the follower hold, then land."""
+    swarm.start_master()
+    swarm.start_follower(1)
+    swarm.wait_phase("follower1", "following", 120)
+    before = len(swarm.log("follower1"))
+    port = swarm.broadcast.rsplit(":", 1)[1]
+    spoofer = subprocess.run([sys.executable, "-c", FAR_SPOOFER, port, "4.0"], capture_output=True, text=True,
+                             timeout=60)  # fmt: skip
+    assert spoofer.returncode == 0, spoofer.stderr
+    sent = int(spoofer.stdout.split()[0])
+    assert sent > 60
+    assert swarm.procs["follower1"].wait(timeout=120) == 0
+    during = swarm.log("follower1").iloc[before:]
+    assert during["packets_implausible"].iloc[-1] >= 0.9 * sent
+    assert during["master_north_m"].abs().max() < 1000.0  # its belief of the master never left the area
+    assert during["north_m"].max() - during["north_m"].iloc[0] < 200.0  # (the real mission: 4 m/s)
+    phases = list(dict.fromkeys(during["phase"]))
+    assert phases[-3:] == ["holding", "landing", "landed"], phases
+    assert "repeated implausible master packets" in (swarm.tmp_path / "follower1.log").read_text()
+
+
+TWIN = r"""
+import socket, sys, time
+from swarm_follow import wire
+port, seconds, key = int(sys.argv[1]), float(sys.argv[2]), bytes.fromhex(open(sys.argv[3]).read())
+tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+sent, deadline = 0, time.monotonic() + seconds
+while time.monotonic() < deadline and sent < 1000:   # bounded: 10 Hz
+    sent += 1
+    packet = wire.StatePacket(sysid=1, role=wire.Role.FOLLOWER, seq=sent, time_boot_ms=4_000_000_000 + sent,
+                              utc_us=int(time.time() * 1e6) + 5_000_000, lat_e7=394825000, lon_e7=-3465000,
+                              alt_rel_m=20.0, slot_index=9)
+    tx.sendto(wire.encode(packet, key), ("127.255.255.255", port))
+    time.sleep(0.1)
+print(sent, flush=True)
+"""
+
+
+def test_a_key_holder_on_the_masters_sysid_locks_nobody_out_and_is_reported(swarm: Swarm) -> None:
+    """Row 2 of issue 16: tagged follower-role packets with sysid 1, a newer vehicle clock (and a stamp 5 s
+    ahead) made every real master packet fail as time_backwards; the follower held, then landed, and
+    nothing reported the collision. Per-(sysid, role) state keeps the master flowing; it is reported."""
+    key_file = swarm.tmp_path / "swarm.key"
+    key_file.write_text(bytes(range(32)).hex())
+    key = ["--key-file", str(key_file)]
+    swarm._spawn("master", "node", "master", *swarm.common(0), "--mission", str(swarm.mission),
+                 "--followers", "1", *key)  # fmt: skip
+    swarm.start_follower(1, *key)
+    swarm.wait_phase("follower1", "following", 120)
+    before = len(swarm.log("follower1"))
+    port = swarm.broadcast.rsplit(":", 1)[1]
+    twin = subprocess.run([sys.executable, "-c", TWIN, port, "5.0", str(key_file)], capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert twin.returncode == 0, twin.stderr
+    assert int(twin.stdout.split()[0]) > 30
+    during = swarm.log("follower1").iloc[before:]
+    assert during["sysid_collisions"].iloc[-1] == 1
+    assert (during["phase"] == "following").all(), list(dict.fromkeys(during["phase"]))
+    assert during["master_age_s"].max() < 1.0  # the real master's packets kept coming through
+    assert "sysid collision: sysid 1" in (swarm.tmp_path / "follower1.log").read_text()

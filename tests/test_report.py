@@ -253,3 +253,14 @@ def test_turn_table_lists_the_formation_turns_of_summary_json() -> None:
     header, rows = turn_table(summary)
     assert rows == [["12.0", "18.0", "21.5", "49.9"]] and len(header) == 4
     assert turn_table({"followers": {}})[1] == [] and turn_table(None)[1] == []
+
+
+def test_a_follower_whose_node_died_is_marked_in_the_table() -> None:
+    """Issue 16 row 10: the report listed a dead follower with ordinary-looking metrics."""
+    summary = {
+        "2": {"rms_error_m": 0.5},
+        "3": {"rms_error_m": 0.4, "node_died": {"exit_code": -9, "after_s": 37.2}},
+    }
+    _, rows = report.summary_rows(summary)
+    assert rows[0][0] == "2"
+    assert rows[1][0] == "3 (NODE DIED: exit -9, 37 s in)"

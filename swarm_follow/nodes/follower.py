@@ -39,6 +39,7 @@ from swarm_follow.nodes.common import (
     request_telemetry,
     sysid_of,
 )
+from swarm_follow.plausibility import PlausibilityGate, PlausibilityLimits
 from swarm_follow.rxstats import SeqStats
 
 log = logging.getLogger("swarm_follow.follower")
@@ -91,6 +92,8 @@ class FollowerConfig:
     ``inf`` disables the governor (the slots rotate with the master's heading at once)."""
     safety: safety.SafetyConfig = field(default_factory=lambda: safety.SafetyConfig())
     """Separation, speed/acceleration caps, altitude floor and geofence."""
+    plausibility: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+    """What a master packet may claim (speed, acceleration, jump, distance from home)."""
 
     def __post_init__(self) -> None:
         if self.n_uavs < 2:
@@ -161,6 +164,10 @@ class FollowerStats:
     """Master packets missing from its sequence (counted between the first and the latest accepted)."""
     interventions: dict[str, int] = field(default_factory=dict)
     """Safety interventions by kind (separation, altitude_floor, fence, ...; caps are not counted)."""
+    packets_implausible: int = 0
+    """Master packets the plausibility gate refused (including those refused in quarantine)."""
+    sysid_collisions: list[int] = field(default_factory=list)
+    """Sysids heard in two roles (a master and a follower, or a master with this follower's own sysid)."""
 
     def reject(self, reason: str) -> None:
         self.packets_rejected += 1
@@ -194,9 +201,15 @@ class FollowerNode:
         self.master_sysid: int | None = config.master_sysid
         self.master_flags = wire.Flags(0)
         self._last_master_time_s: float | None = None
-        self.packet_filter = wire.PacketFilter()
-        """Rejects duplicated, replayed and out-of-order packets, per sender."""
+        self.packet_filter = wire.PacketFilter(
+            stamped=io.key is not None, remembered=io.node_freshness().remembered()
+        )
+        """Rejects duplicated, replayed and out-of-order packets, per (sysid, role); with a key, any packet
+        not newer than the last accepted from its sender, across restarts (:mod:`swarm_follow.freshness`)."""
         self._last_valid_s: float | None = None
+        self.plausibility = PlausibilityGate(config.plausibility)
+        """Refuses master packets no copter could send (jumps, speeds, far from home); holds on repeats."""
+        self._quarantines_logged = 0
         self._in_slot_since_s: float | None = None
         self._seq = 0
         self._peers: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
@@ -227,21 +240,37 @@ class FollowerNode:
             self.stats.reject("invalid packet")
             log.debug("rejected packet: %s", exc)
             return
+        now_utc_us = int(time.time() * 1e6)
         if packet.role == wire.Role.FOLLOWER:
-            if packet.sysid != self.sysid and self.frame is not None and self.packet_filter.accept(packet):
-                vel = np.array([packet.vel_n_m_s, packet.vel_e_m_s, packet.vel_d_m_s])
-                self._peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
+            if packet.sysid != self.sysid and self.frame is not None:
+                verdict = self.packet_filter.check(packet, now_utc_us)
+                self._note_sender(packet, verdict)
+                if verdict.accepted:
+                    vel = np.array([packet.vel_n_m_s, packet.vel_e_m_s, packet.vel_d_m_s])
+                    self._peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
+            return
+        if packet.sysid == self.sysid:  # a master with this follower's own sysid: a collision
+            first = self.sysid not in self.packet_filter.collisions
+            self.packet_filter.collisions.add(self.sysid)
+            self._note_sender(packet, wire.Verdict(False, "own sysid", first))
+            self.stats.reject("own sysid")
+            return
+        if self.master_sysid is not None and packet.sysid != self.master_sysid:
+            self.stats.reject("other master")
+            return
+        implausible = self.plausibility.check(packet, now_s, self._swarm_home())
+        if implausible is not None:
+            self._refuse_implausible(implausible, now_s)
             return
         if self.master_sysid is None:
             self.master_sysid = packet.sysid
             log.info("locked onto master sysid %d", packet.sysid)
-        if packet.sysid != self.master_sysid:
-            self.stats.reject("other master")
-            return
-        verdict = self.packet_filter.check(packet, int(time.time() * 1e6))
+        verdict = self.packet_filter.check(packet, now_utc_us)
+        self._note_sender(packet, verdict)
         if not verdict.accepted:
             self.stats.reject(verdict.reason)
             return
+        self.plausibility.accepted(packet, now_s)
         if self.frame is None:
             self.frame = LocalFrame(packet.lat_deg, packet.lon_deg, 0.0)
         self.master_flags = packet.flags
@@ -291,6 +320,37 @@ class FollowerNode:
             )
         return frame.at(master_time_s)
 
+    def _swarm_home(self) -> tuple[float, float] | None:
+        """The swarm's home for the plausibility gate: this vehicle's home, else its position."""
+        place = self.io.vehicle.home or self.io.vehicle.position
+        return None if place is None else (place.lat_deg, place.lon_deg)
+
+    def _refuse_implausible(self, reason: str, now_s: float) -> None:
+        self.stats.reject(reason)
+        self.stats.packets_implausible += 1
+        quarantines = self.plausibility.quarantines
+        if quarantines > self._quarantines_logged:
+            self._quarantines_logged = quarantines
+            log.warning(
+                "follower %s: repeated implausible master packets (latest: %s): ignoring the master, holding",
+                self.sysid,
+                reason,
+            )
+        elif reason != "quarantine" and self.stats.packets_implausible in (1, 10, 100, 1000):
+            log.warning("follower %s: implausible master packet refused (%s)", self.sysid, reason)
+
+    def _note_sender(self, packet: wire.StatePacket, verdict: wire.Verdict) -> None:
+        """Report a sysid collision once; remember accepted stamps (the replay floor across restarts)."""
+        if verdict.collision:
+            self.stats.sysid_collisions.append(packet.sysid)
+            log.warning(
+                "sysid collision: sysid %d is heard as both master and follower (two vehicles share one "
+                "MAV_SYSID); each role is tracked apart",
+                packet.sysid,
+            )
+        if verdict.accepted:
+            self.io.node_freshness().save_if_due(self.packet_filter.stamps)
+
     async def _receive_loop(self) -> None:
         while True:
             datagram = await self.io.subscriber.recv()
@@ -313,6 +373,7 @@ class FollowerNode:
                 finally:
                     receiver.cancel()
         finally:
+            self.io.node_freshness().save_if_due(self.packet_filter.stamps, force=True)
             if self.phase not in ("landing", "landed"):
                 await brake_safely(vehicle)
 
@@ -607,6 +668,7 @@ class FollowerNode:
             slot_index=self.config.slot_index,
             rx_rate_hz=min(255, round(self.master_rx.rate_hz(now_s))),
             rx_loss_pct=wire.RX_LOSS_UNKNOWN if loss is None else round(100.0 * loss),
+            utc_us=self.io.node_freshness().next_stamp_us(),
         )
         self.io.publisher.publish(wire.encode(packet, self.io.key))
 
@@ -681,6 +743,8 @@ class FollowerNode:
             packets_received=self.stats.packets_accepted,
             packets_rejected=self.stats.packets_rejected,
             packets_lost=self.stats.master_packets_lost,
+            packets_implausible=self.stats.packets_implausible,
+            sysid_collisions=len(self.stats.sysid_collisions),
             commands_sent=self.stats.commands_sent,
             nearest_vehicle_m=nearest_m,
         )

@@ -8,24 +8,32 @@ controller as much as under ``swarm-follow run``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from swarm_follow import tlog, transport
 from swarm_follow.clock import Clock
+from swarm_follow.freshness import FreshnessError, NodeFreshness, state_path
 from swarm_follow.mavlink.vehicle import Vehicle
-from swarm_follow.nodes.common import NodeIO
+from swarm_follow.nodes.common import NodeIO, sysid_of
 from swarm_follow.nodes.follower import FollowerConfig, FollowerNode
 from swarm_follow.nodes.master import MasterConfig, MasterNode
 from swarm_follow.runlog import FOLLOWER_COLUMNS, MASTER_COLUMNS, RunFolder
 
 log = logging.getLogger("swarm_follow.process")
 
+EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
+
+
+class NodeStartError(Exception):
+    """The node cannot start (its flight controller unreachable, its state unreadable): one line, exit 2."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +47,8 @@ class ProcessOptions:
     speedup: float = 1.0
     log_dir: Path | None = None
     key: bytes | None = None
+    state_dir: Path | None = None
+    """Replay-protection state folder (``<role>-<sysid>.json``); None keeps it in memory."""
     name: str | None = None
     """Log file base name (default: master / follower_<sysid>)."""
 
@@ -51,8 +61,12 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
     csv = None
     tlogs: list[tlog.TlogWriter] = []
     try:
-        async with Vehicle.connect(options.connect) as vehicle:
-            await vehicle.wait_heartbeat(timeout_s=clock.to_loop_s(30.0))
+        async with contextlib.AsyncExitStack() as stack:
+            try:
+                vehicle = await stack.enter_async_context(Vehicle.connect(options.connect))
+                await vehicle.wait_heartbeat(timeout_s=clock.to_loop_s(30.0))
+            except (OSError, TimeoutError) as exc:  # ConnectionError is an OSError
+                raise NodeStartError(f"--connect {options.connect}: {exc or 'no heartbeat'}") from None
             if options.log_dir is not None:
                 folder = RunFolder(options.log_dir)
                 name = options.name or ("master" if role == "master" else f"follower_{vehicle.system_id}")
@@ -65,6 +79,13 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
                 tlogs.append(tlog.attach(vehicle.link, RunFolder(options.log_dir).path(f"{tlog_name}.tlog")))
             if options.key is None:
                 log.warning("state broadcasts are unauthenticated: give --key-file to sign and check them")
+            freshness = None
+            if options.state_dir is not None:
+                path = state_path(options.state_dir, role, sysid_of(vehicle))
+                try:
+                    freshness = NodeFreshness(path, options.key, gps_time_us=_gps_time_us(vehicle))
+                except FreshnessError as exc:
+                    raise NodeStartError(str(exc)) from None
             io = NodeIO(
                 vehicle=vehicle,
                 publisher=publisher,
@@ -72,6 +93,7 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
                 clock=clock,
                 log=csv,
                 key=options.key,
+                freshness=freshness,
             )
             if isinstance(config, MasterConfig):
                 return await MasterNode(io, config).run()
@@ -83,6 +105,19 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
             writer.close()
         publisher.close()
         subscriber.close()
+
+
+def _gps_time_us(vehicle: Vehicle) -> Callable[[], int | None]:
+    """The vehicle's GPS time now (``SYSTEM_TIME.time_unix_usec`` aged to now), None without a GPS time."""
+
+    def now_us() -> int | None:
+        got = vehicle.link.last_received("SYSTEM_TIME")
+        if got is None or not getattr(got.msg, "time_unix_usec", 0):
+            return None
+        age_s = max(0.0, asyncio.get_running_loop().time() - got.received_s)
+        return int(got.msg.time_unix_usec + age_s * 1e6)
+
+    return now_us
 
 
 def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | FollowerConfig) -> int:
@@ -102,6 +137,9 @@ def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | 
         loop.add_signal_handler(signum, _stop, signum)
     try:
         return loop.run_until_complete(main)
+    except NodeStartError as exc:
+        print(f"swarm-follow: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except asyncio.CancelledError:
         return EXIT_TERMINATED if got and got[0] == signal.SIGTERM else EXIT_INTERRUPTED
     finally:
