@@ -154,7 +154,7 @@ def aggressive() -> list[KeyFrame]:
 
 
 def zigzag() -> list[KeyFrame]:
-    """CONTEXT §3's reference flight: 90 s zigzag at 6 m/s, constant heading; six 15 s legs alternating
+    """The SITL reference flight (sitl/README.md): 90 s zigzag at 6 m/s, constant heading; six 15 s legs alternating
     between tracks 45° and 135° (net travel east), 1 s blends at the corners."""
     segs = [(15.0, *_vel(6, 45 if i % 2 == 0 else 135), 0.0) for i in range(6)]
     return legs(2.0, segs, 1.0)

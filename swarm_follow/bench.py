@@ -70,7 +70,7 @@ Scale (``scale=True``, real time)
 :func:`run_scale` flies 1, 5, 10, 20 followers with :class:`swarm_follow.runner.RealtimeRun` (one process
 per drone, real TCP MAVLink and UDP broadcast), samples each process's CPU from ``/proc/<pid>/stat``
 (utime + stime over its lifetime), and meanwhile runs a bare 10 ms asyncio sleep loop in its own process
-as the baseline (CONTEXT §6: this machine pauses processes now and then). :func:`analyse_scale_run` reads
+as the baseline (this machine pauses processes now and then: a bare 10 ms sleep loop overran by more than 50 ms about 24 times a minute, worst 120 ms). :func:`analyse_scale_run` reads
 the run folder afterwards: p99 control-tick lateness (``tick_lateness_s``) and p99 packet age at the
 follower (``master_age_s``, following phase) against the baseline's p99 lateness.
 """

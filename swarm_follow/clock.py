@@ -3,7 +3,7 @@
 Every process on a host shares ``time.monotonic()`` (asyncio's ``loop.time()``), so log rows written by
 different node processes line up without any synchronisation. When a simulator runs ``speedup`` times faster
 than real time, the nodes scale their schedules by the same factor, so a 10 Hz control loop stays 10 Hz *in
-simulated time* (CONTEXT §3: at speedup 10, a 10 Hz wall-clock stream would be 1 Hz to the copter). In a
+simulated time* (SITL runs GUID_TIMEOUT and message intervals in simulated time: at speedup 10, a 10 Hz wall-clock stream would be 1 Hz to the copter). In a
 virtual-time run (:mod:`swarm_follow.vtime`) the loop's clock is already simulated and ``speedup`` is 1.
 """
 
@@ -51,7 +51,7 @@ class Ticker:
 
     A tick that comes late is never followed immediately by a catch-up tick: missed grid points are dropped and consecutive ticks are always at least half a period apart,
     so consumers never see two ticks back to back
-    (CONTEXT §6: a back-to-back pair once produced a 77 m/s command spike from a derivative term).
+    (a back-to-back pair once produced a 77 m/s command spike from a derivative term, on a machine that pauses processes for up to 120 ms).
     ``lateness_s`` of the last tick is kept for scheduling statistics.
     """
 

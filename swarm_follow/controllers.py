@@ -144,7 +144,7 @@ class Command:
 
 @dataclass(frozen=True)
 class CommandLimits:
-    """Limits on velocity commands (ArduPilot applies none in GUIDED velocity mode: CONTEXT §3).
+    """Limits on velocity commands (ArduPilot applies no WPNAV_SPEED cap to GUIDED velocity targets).
 
     Defaults sit inside ArduCopter's usual ranges: WPNAV_SPEED up to ~20 m/s (12 m/s is a brisk but common
     cruise), WPNAV_SPEED_UP 2.5 m/s, WPNAV_SPEED_DN 1.5 m/s, and 5 m/s² of command acceleration (LOIT_ACC_MAX

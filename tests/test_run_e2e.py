@@ -17,7 +17,7 @@ from tests.helpers import free_base_port, free_udp_port, processes_mentioning
 # Bound on each follower's RMS slot error for the default law (ffpid + kalman, period 0.1 s, 50 m linear).
 # Measured here at speedup 5: 0.86–0.89 m (virtual time, no scheduling noise: 0.64 m). The bound leaves
 # room for a loaded 2-core CI machine (scheduling jitter at 5x is 5x larger in simulated time) while still
-# failing for the thesis' v3 PID (23 m RMS on a similar flight, CONTEXT §3) or a follower that never arrives.
+# failing for the thesis' v3 PID (23 m RMS on a similar flight on ArduPilot SITL) or a follower that never arrives.
 RMS_BOUND_M = 2.5
 
 

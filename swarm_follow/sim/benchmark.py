@@ -10,7 +10,7 @@ GLOBAL_POSITION_INT at 10 Hz, switches to GUIDED, arms, takes off, then sends a 
 * the GLOBAL_POSITION_INT rate each client received (10 Hz expected);
 * the simulator process's CPU (``/proc/PID/stat`` utime + stime; 100 % = one core) and this client process's;
 * the lateness of a bare 10 ms sleep loop in this process over the same window (the host's own pauses,
-  CONTEXT §6), so the figures can be judged against the machine.
+  a host that pauses processes now and then), so the figures can be judged against the machine.
 """
 
 from __future__ import annotations
