@@ -45,6 +45,21 @@ All functions accept floats or numpy arrays (broadcast together); floats in give
 conversions take a plain-float path (about 5 µs for ``to_ned``, 10 µs for ``to_geodetic`` here; the numpy
 path costs 50–140 µs per call but handles whole arrays at once). Non-finite input
 or a latitude outside [−90°, 90°] raises :class:`GeoError`, a :class:`ValueError`.
+
+Attitude rates
+--------------
+MAVLink's ATTITUDE carries roll φ, pitch θ, yaw ψ (ZYX Euler angles) and ``rollspeed``, ``pitchspeed``,
+``yawspeed``: the **body-frame** angular rates p, q, r, not the rates of the angles. The heading's rate is
+the Euler rate (ArduPilot's ``AC_AttitudeControl::ang_vel_to_euler_rate``,
+``libraries/AC_AttitudeControl/AC_AttitudeControl.cpp``)::
+
+    ψ̇ = (q sinφ + r cosφ) / cosθ
+
+which differs from r as soon as the copter is tilted and its tilt changes: a copter rolled 10° whose pitch
+swings at 0.7 rad/s has ψ̇ − r ≈ 0.12 rad/s. :func:`euler_yaw_rate_rad_s` is that formula;
+:func:`body_rates_rad_s` is the inverse relation (``euler_rate_to_ang_vel`` in the same file)::
+
+    p = φ̇ − ψ̇ sinθ,   q = θ̇ cosφ + ψ̇ sinφ cosθ,   r = −θ̇ sinφ + ψ̇ cosφ cosθ
 """
 
 from __future__ import annotations
@@ -58,14 +73,17 @@ from numpy.typing import NDArray
 
 __all__ = [
     "EARTH_MEAN_RADIUS_M",
+    "MIN_COS_PITCH",
     "WGS84_A_M",
     "WGS84_F",
     "GeoError",
     "LocalFrame",
     "angle_diff_rad",
     "bearing_rad",
+    "body_rates_rad_s",
     "distance_m",
     "ecef_to_geodetic",
+    "euler_yaw_rate_rad_s",
     "geodetic_to_ecef",
     "offset_deg",
     "track_rad",
@@ -85,6 +103,10 @@ WGS84_EP2 = WGS84_E2 / (1.0 - WGS84_E2)
 """Second eccentricity squared."""
 EARTH_MEAN_RADIUS_M = 6_371_008.8
 """IUGG mean earth radius (m), used by the spherical helpers :func:`distance_m` and :func:`bearing_rad`."""
+
+MIN_COS_PITCH = math.cos(math.radians(89.0))
+"""Floor of |cos θ| in :func:`euler_yaw_rate_rad_s`: at θ = ±90° the heading is undefined (gimbal lock); a
+copter never flies there (ANGLE_MAX ≤ 80°), and the floor keeps the result finite if a sample says so."""
 
 _TWO_PI = 2.0 * math.pi
 _BOWRING_ITERATIONS = 4
@@ -426,3 +448,50 @@ def offset_deg(lat_deg: Any, lon_deg: Any, north_m: Any, east_m: Any) -> Any:
     frame = LocalFrame(float(lat_deg), float(lon_deg), 0.0)
     lat_out, lon_out, _ = frame.to_geodetic(north_m, east_m, 0.0)
     return lat_out, lon_out
+
+
+# --- attitude rates --------------------------------------------------------------------------------------
+
+
+@overload
+def euler_yaw_rate_rad_s(  # type: ignore[overload-overlap]
+    roll_rad: float, pitch_rad: float, body_q_rad_s: float, body_r_rad_s: float
+) -> float: ...
+@overload
+def euler_yaw_rate_rad_s(
+    roll_rad: FloatOrArray, pitch_rad: FloatOrArray, body_q_rad_s: FloatOrArray, body_r_rad_s: FloatOrArray
+) -> NDArray[np.float64]: ...
+def euler_yaw_rate_rad_s(roll_rad: Any, pitch_rad: Any, body_q_rad_s: Any, body_r_rad_s: Any) -> Any:
+    """The heading's rate ψ̇ = (q sinφ + r cosφ) / cosθ from ATTITUDE's roll, pitch, pitchspeed (q) and
+    yawspeed (r) (see "Attitude rates" in the module docstring). |cos θ| is floored at
+    :data:`MIN_COS_PITCH`, keeping its sign."""
+    scalar = _is_scalar(roll_rad, pitch_rad, body_q_rad_s, body_r_rad_s)
+    phi = _as_array("roll_rad", roll_rad)
+    cos_theta = np.cos(_as_array("pitch_rad", pitch_rad))
+    cos_theta = np.where(np.abs(cos_theta) < MIN_COS_PITCH, np.copysign(MIN_COS_PITCH, cos_theta), cos_theta)
+    q = _as_array("body_q_rad_s", body_q_rad_s)
+    r = _as_array("body_r_rad_s", body_r_rad_s)
+    return _out((q * np.sin(phi) + r * np.cos(phi)) / cos_theta, scalar)
+
+
+def body_rates_rad_s(
+    roll_rad: float, pitch_rad: float, roll_rate_rad_s: float, pitch_rate_rad_s: float, yaw_rate_rad_s: float
+) -> tuple[float, float, float]:
+    """Body-frame rates (p, q, r), as ATTITUDE's rollspeed, pitchspeed, yawspeed, of a body whose Euler
+    angles φ, θ change at φ̇, θ̇ and whose heading changes at ψ̇ (the inverse of
+    :func:`euler_yaw_rate_rad_s`; see the module docstring)."""
+    for name, value in (
+        ("roll_rad", roll_rad),
+        ("pitch_rad", pitch_rad),
+        ("roll_rate_rad_s", roll_rate_rad_s),
+        ("pitch_rate_rad_s", pitch_rate_rad_s),
+        ("yaw_rate_rad_s", yaw_rate_rad_s),
+    ):
+        if not math.isfinite(value):
+            raise GeoError(f"{name} must be finite, got {value!r}")
+    sin_phi, cos_phi = math.sin(roll_rad), math.cos(roll_rad)
+    sin_theta, cos_theta = math.sin(pitch_rad), math.cos(pitch_rad)
+    p = roll_rate_rad_s - yaw_rate_rad_s * sin_theta
+    q = pitch_rate_rad_s * cos_phi + yaw_rate_rad_s * sin_phi * cos_theta
+    r = -pitch_rate_rad_s * sin_phi + yaw_rate_rad_s * cos_phi * cos_theta
+    return p, q, r

@@ -12,14 +12,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from swarm_follow.geo import (
+    MIN_COS_PITCH,
     WGS84_A_M,
     WGS84_B_M,
     GeoError,
     LocalFrame,
     angle_diff_rad,
     bearing_rad,
+    body_rates_rad_s,
     distance_m,
     ecef_to_geodetic,
+    euler_yaw_rate_rad_s,
     geodetic_to_ecef,
     offset_deg,
     track_rad,
@@ -328,3 +331,68 @@ def test_track() -> None:
     assert track_rad(np.array([1.0, 0.0]), np.array([1.0, -1.0])) == pytest.approx(
         [math.pi / 4, 1.5 * math.pi]
     )
+
+
+# --- attitude rates --------------------------------------------------------------------------------------
+
+
+def _body_rates_from_rotations(
+    euler_rad: tuple[float, float, float], euler_rate_rad_s: tuple[float, float, float], dt_s: float = 1e-6
+) -> np.ndarray:
+    """Body-frame angular velocity of a body whose (roll, pitch, yaw) move at the given rates, from the
+    rotation matrices themselves: R(t)ᵀ R(t + dt) = exp([ω]× dt) (independent of the formulas under test)."""
+    from scipy.spatial.transform import Rotation
+
+    def rot(angles: tuple[float, float, float]) -> Rotation:
+        roll, pitch, yaw = angles
+        return Rotation.from_euler("ZYX", [yaw, pitch, roll])  # aerospace: yaw, then pitch, then roll
+
+    later = tuple(a + r * dt_s for a, r in zip(euler_rad, euler_rate_rad_s, strict=True))
+    earlier = tuple(a - r * dt_s for a, r in zip(euler_rad, euler_rate_rad_s, strict=True))
+    return (rot(earlier).inv() * rot(later)).as_rotvec() / (2 * dt_s)  # type: ignore[arg-type]
+
+
+def test_body_rates_match_the_rotation_matrices() -> None:
+    # a SITL zigzag corner: rolled 10°, pitch swinging through −9°…+10°, heading rising at 0.065 rad/s
+    cases = [
+        ((math.radians(10), math.radians(-3), 0.3), (0.05, 0.66, 0.065)),
+        ((math.radians(-25), math.radians(20), -2.0), (-0.4, 0.2, -0.3)),
+        ((0.0, 0.0, 1.0), (0.1, 0.2, 0.3)),
+    ]
+    for euler, rates in cases:
+        expected = _body_rates_from_rotations(euler, rates)
+        p, q, r = body_rates_rad_s(euler[0], euler[1], *rates)
+        assert [p, q, r] == pytest.approx(list(expected), abs=1e-7)
+        # and the heading rate comes back from the body rates: the round trip of the two relations
+        assert euler_yaw_rate_rad_s(euler[0], euler[1], q, r) == pytest.approx(rates[2], abs=1e-12)
+
+
+def test_yawspeed_is_not_the_heading_rate_when_tilt_changes() -> None:
+    """At the SITL corner of issue 15, r is −0.054 rad/s while the heading rises at +0.065 rad/s."""
+    roll_rad, pitch_rad = math.radians(10.0), 0.0
+    pitch_rate_rad_s, heading_rate_rad_s = 0.68, 0.065
+    _p, q, r = body_rates_rad_s(roll_rad, pitch_rad, 0.0, pitch_rate_rad_s, heading_rate_rad_s)
+    assert r == pytest.approx(-0.054, abs=0.003)  # of the opposite sign
+    assert euler_yaw_rate_rad_s(roll_rad, pitch_rad, q, r) == pytest.approx(heading_rate_rad_s)
+
+
+def test_level_copter_heading_rate_is_yawspeed() -> None:
+    assert euler_yaw_rate_rad_s(0.0, 0.0, 0.7, 0.2) == 0.2
+    assert isinstance(euler_yaw_rate_rad_s(0.0, 0.0, 0.7, 0.2), float)
+
+
+def test_euler_yaw_rate_vectorised_and_guarded_at_gimbal_lock() -> None:
+    roll = np.array([0.0, 0.2, -0.3])
+    pitch = np.array([0.1, -0.2, 0.3])
+    q = np.array([0.5, -0.1, 0.2])
+    r = np.array([0.05, 0.3, -0.2])
+    out = euler_yaw_rate_rad_s(roll, pitch, q, r)
+    assert out == pytest.approx([euler_yaw_rate_rad_s(*v) for v in zip(roll, pitch, q, r, strict=True)])
+    for pitch_rad in (math.pi / 2, -math.pi / 2, math.pi / 2 + 1e-9):
+        rate = euler_yaw_rate_rad_s(0.0, pitch_rad, 0.0, 0.1)
+        assert math.isfinite(rate)
+        assert abs(rate) == pytest.approx(0.1 / MIN_COS_PITCH)
+    with pytest.raises(GeoError):
+        euler_yaw_rate_rad_s(0.0, float("nan"), 0.0, 0.1)
+    with pytest.raises(GeoError):
+        body_rates_rad_s(0.0, 0.0, 0.0, float("inf"), 0.1)
