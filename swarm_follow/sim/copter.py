@@ -51,7 +51,24 @@ Two layers, as in ArduCopter:
    4 m/s 0.79/0.47 s (SITL 0.79/0.48 s), 8 m/s 1.53/0.65 s (SITL 1.48/0.72 s); stopped below 0.2 m/s
    4.0/5.3 s after the last 1/4 m/s command (SITL 3.95/5.4 s). Per-axis body-frame drag (SITL squares each
    body axis) is taken isotropic here.
-3. **Yaw**: the yaw target is slewed at ≤ ATC_SLEW_YAW, the vehicle follows it with the lag ATC_INPUT_TC.
+3. **Yaw**: the yaw target is slewed at ≤ ATC_SLEW_YAW, the attitude target follows it with the lag
+   ATC_INPUT_TC. The heading itself departs from the attitude target when the tilt changes (``SIM_YAW_TILT``),
+   as SITL's does: keeping a constant heading while the pitch changes at θ̇ with the copter rolled by φ takes
+   the body yaw rate ``r_tilt = −θ̇ sinφ`` (the kinematic relation below), and the yaw axis (weak, slow) delivers
+   it only with the lag :data:`YAW_AXIS_LAG_S`, while ATC_ANG_YAW_P pulls the heading back::
+
+       r_cmd = r_tilt − ATC_ANG_YAW_P·δ,   r_yaw' = (r_cmd − r_yaw)/YAW_AXIS_LAG_S,
+       δ' = (r_yaw − r_tilt)·cosφ/cosθ,    ψ = ψ_attitude target + δ
+
+   At a zigzag corner on SITL (roll 10°, pitch −9° → +10°, constant yaw command) the heading rose at up to
+   0.056–0.065 rad/s for about half a second, 1.7° in all, then came back: this reproduces it (measured in
+   ``tests/sim/test_sim_dynamics.py``). ``SIM_YAW_TILT 0`` holds the heading exactly on its target (δ = 0).
+4. **Attitude rates**: ATTITUDE's rollspeed, pitchspeed, yawspeed are the body-frame rates (p, q, r), as a
+   real flight controller sends them, from the Euler angles and their rates (``swarm_follow.geo``'s
+   :func:`~swarm_follow.geo.body_rates_rad_s`: ``p = φ̇ − ψ̇ sinθ``, ``q = θ̇ cosφ + ψ̇ sinφ cosθ``,
+   ``r = −θ̇ sinφ + ψ̇ cosφ cosθ``); φ̇ and θ̇ are the per-step differences of the tilt. So ``yawspeed`` is not
+   the heading rate whenever the copter is tilted and its tilt changes. ``SIM_BODY_RATES 0`` sends the old
+   idealisation (0, 0, ψ̇).
 
 Parameters (ArduCopter names, defaults as in Copter 4.x; units as ArduPilot stores them)
 ---------------------------------------------------------------------------------------
@@ -78,6 +95,7 @@ PSC_VELZ_P           5 1/s        vertical velocity gain
 ANGLE_MAX            3000 cdeg    tilt limit → horizontal acceleration limit g·tan(ANGLE_MAX)
 ATC_SLEW_YAW         6000 cdeg/s  yaw slew-rate limit
 ATC_INPUT_TC         0.15 s       attitude (and yaw) first-order response time constant
+ATC_ANG_YAW_P        4.5 1/s      yaw angle gain: pulls the heading back after a tilt disturbance
 LAND_SPEED           50 cm/s      final descent rate (below LAND_ALT_LOW)
 LAND_ALT_LOW         1000 cm      altitude below which LAND descends at LAND_SPEED
 RTL_ALT              1500 cm      RTL return altitude (climbs to max(RTL_ALT, current))
@@ -91,6 +109,8 @@ FENCE_TYPE           7            bit 0 altitude, bit 1 circle
 FENCE_ACTION         1            on breach: 1 RTL, 2 LAND (0 report only)
 FENCE_ALT_MAX        100 m,       FENCE_RADIUS 300 m, FENCE_MARGIN 2 m
 SIM_SPEEDUP          1            (reported only) speed-up of the simulator
+SIM_BODY_RATES       1            simulator only: 1 ATTITUDE carries body rates p, q, r; 0 sends 0, 0, ψ̇
+SIM_YAW_TILT         1            simulator only: 1 tilt changes disturb the heading (yaw axis lag); 0 off
 FOLL_*               AP_Follow's  FOLLOW (mode 23): ENABLE, SYSID, OFS_*, YAW_BEHAVE, DIST_MAX...; see
                                   :mod:`swarm_follow.sim.follow` (hidden from the list while FOLL_ENABLE 0)
 ===================  ===========  =======================================================================
@@ -117,7 +137,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.geo import LocalFrame
+from swarm_follow.geo import LocalFrame, body_rates_rad_s
 from swarm_follow.sim import follow as ap_follow
 from swarm_follow.sim.control import sqrt_controller
 from swarm_follow.sim.control import sqrt_controller_2d as _sqrt_controller_2d
@@ -144,6 +164,9 @@ _LAND_DETECT_S = 2.4
 of throttle at its lower limit, which it reaches only after the vertical controller has wound down on the
 ground. Fitted: in LAND from 20 m, SITL V4.7.0-dev's HEARTBEAT showed it disarmed 3.3 s after its altitude
 read < 0.2 m, the simulator 2.9–3.9 s with this value (heartbeats come at 1 Hz; 1.0 s gave 2.0 s)."""
+YAW_AXIS_LAG_S = 0.7
+"""Time constant with which the yaw axis delivers the body yaw rate a tilt change asks for (``SIM_YAW_TILT``,
+module docstring, "Yaw"): fitted to SITL's heading wobble at zigzag corners."""
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
 
 
@@ -215,6 +238,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "MAV_SYSID": (1, ParamType.INT16),
     "MAV_GCS_SYSID": (255, ParamType.INT16),
     "ANGLE_MAX": (3000, ParamType.INT16),
+    "ATC_ANG_YAW_P": (4.5, ParamType.REAL32),
     "ATC_INPUT_TC": (0.15, ParamType.REAL32),
     "ATC_SLEW_YAW": (6000, ParamType.REAL32),
     "DISARM_DELAY": (10, ParamType.INT8),
@@ -259,7 +283,9 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "RTL_ALT": (1500, ParamType.INT16),
     "RTL_LOIT_TIME": (5000, ParamType.INT32),
     "RTL_SPEED": (0, ParamType.INT16),
+    "SIM_BODY_RATES": (1, ParamType.INT8),
     "SIM_SPEEDUP": (1, ParamType.REAL32),
+    "SIM_YAW_TILT": (1, ParamType.INT8),
     "WPNAV_ACCEL": (250, ParamType.REAL32),
     "WPNAV_ACCEL_Z": (100, ParamType.REAL32),
     "WPNAV_JERK": (1, ParamType.REAL32),
@@ -448,8 +474,15 @@ class SimCopter:
         self.acc_thrust = [0.0, 0.0, 0.0]  # acceleration from thrust tilt (excl. gravity, drag)
         self.yaw_rad = math.radians(self.heading_deg)
         self.yaw_rate_rad_s = 0.0
+        """The heading's rate ψ̇ (rad/s, clockwise)."""
         self.roll_rad = 0.0
         self.pitch_rad = 0.0
+        self.body_rates_rad_s = (0.0, 0.0, 0.0)
+        """Body-frame angular rates (p, q, r), as ATTITUDE's rollspeed, pitchspeed, yawspeed."""
+        self._yaw_target_rad = self.yaw_rad  # the attitude target's heading (ATC_INPUT_TC lag)
+        self._yaw_tilt_error_rad = 0.0  # δ: the heading's departure from it after tilt changes
+        self._yaw_axis_rate_rad_s = 0.0  # r_yaw: the part of the body yaw rate the yaw axis delivers for δ
+        self._last_tilt_rad = (0.0, 0.0)
         self.armed = False
         self.landed = True
         self.mode = CopterMode.STABILIZE
@@ -864,7 +897,11 @@ class SimCopter:
             self.landed = True
         self.acc_thrust = [0.0, 0.0, 0.0]
         self.roll_rad = self.pitch_rad = 0.0
+        self._last_tilt_rad = (0.0, 0.0)
         self.yaw_rate_rad_s = 0.0
+        self.body_rates_rad_s = (0.0, 0.0, 0.0)
+        self._yaw_target_rad = self.yaw_rad
+        self._yaw_tilt_error_rad = self._yaw_axis_rate_rad_s = 0.0
         self._update_battery(dt_s, flying=False)
 
     def _update_noise(self, dt_s: float) -> None:
@@ -1363,9 +1400,33 @@ class SimCopter:
             err = wrap_pi(y.target_rad - self._yaw_cmd_rad)
             self._yaw_cmd_rad = wrap_pi(self._yaw_cmd_rad + max(-slew * dt_s, min(slew * dt_s, err)))
         tau = max(params["ATC_INPUT_TC"], 0.01)
-        delta = wrap_pi(self._yaw_cmd_rad - self.yaw_rad) * min(1.0, dt_s / tau)
-        self.yaw_rad = wrap_pi(self.yaw_rad + delta)
-        self.yaw_rate_rad_s = delta / dt_s
+        delta = wrap_pi(self._yaw_cmd_rad - self._yaw_target_rad) * min(1.0, dt_s / tau)
+        self._yaw_target_rad = wrap_pi(self._yaw_target_rad + delta)
+        # the tilt's rates, and the heading's departure from its target that they cause (module docstring)
+        roll, pitch = self.roll_rad, self.pitch_rad
+        roll_rate = (roll - self._last_tilt_rad[0]) / dt_s
+        pitch_rate = (pitch - self._last_tilt_rad[1]) / dt_s
+        self._last_tilt_rad = (roll, pitch)
+        error_rate = 0.0
+        if int(params["SIM_YAW_TILT"]):
+            r_tilt = -pitch_rate * math.sin(roll)
+            r_cmd = r_tilt - params["ATC_ANG_YAW_P"] * self._yaw_tilt_error_rad
+            self._yaw_axis_rate_rad_s += (r_cmd - self._yaw_axis_rate_rad_s) * min(1.0, dt_s / YAW_AXIS_LAG_S)
+            error_rate = (self._yaw_axis_rate_rad_s - r_tilt) * math.cos(roll) / max(math.cos(pitch), 0.1)
+            self._yaw_tilt_error_rad += error_rate * dt_s
+        else:
+            self._yaw_tilt_error_rad = self._yaw_axis_rate_rad_s = 0.0
+        self.yaw_rad = wrap_pi(self._yaw_target_rad + self._yaw_tilt_error_rad)
+        self.yaw_rate_rad_s = delta / dt_s + error_rate
+        self.body_rates_rad_s = body_rates_rad_s(roll, pitch, roll_rate, pitch_rate, self.yaw_rate_rad_s)
+
+    def attitude_rates_rad_s(self) -> tuple[float, float, float]:
+        """ATTITUDE's (rollspeed, pitchspeed, yawspeed): the body rates (p, q, r), or (0, 0, ψ̇) with
+        ``SIM_BODY_RATES 0`` (the simulator's old idealisation, which a heading-rate reader cannot tell
+        from ψ̇)."""
+        if int(self.params["SIM_BODY_RATES"]):
+            return self.body_rates_rad_s
+        return (0.0, 0.0, self.yaw_rate_rad_s)
 
     def _update_ground(self, dt_s: float) -> None:
         if self.pos[2] >= 0.0:

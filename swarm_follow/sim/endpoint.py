@@ -966,7 +966,7 @@ class MavlinkEndpoint:
     def _attitude(self) -> Any:
         c = self.copter
         return M.MAVLink_attitude_message(
-            self._time_boot_ms, c.roll_rad, c.pitch_rad, c.yaw_rad, 0.0, 0.0, c.yaw_rate_rad_s
+            self._time_boot_ms, c.roll_rad, c.pitch_rad, c.yaw_rad, *c.attitude_rates_rad_s()
         )
 
     def _vfr_hud(self) -> Any:

@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from swarm_follow.geo import euler_yaw_rate_rad_s
 from swarm_follow.sim.copter import CopterError, CopterMode, MissionItem, SimCopter, StatusText
 
 DT = 0.02
@@ -123,6 +124,56 @@ def test_yaw_angle_rate_and_default_when_both_ignored() -> None:
     vel(c, 3.0, 0.0, mask=V_ONLY)
     run(c, 3.0)
     assert math.degrees(c.yaw_rad) == pytest.approx(-135.0, abs=2.0)  # 0: hold heading
+
+
+def fly_zigzag_corner(c: SimCopter) -> list[tuple[float, float, float, float, float, float, float]]:
+    """The zigzag mission's corner with a constant yaw command: 6 m/s on track 45°, a 1 s blend to 135°.
+    Per step: (t_s, roll_rad, pitch_rad, yaw_rad, yaw_rate_rad_s, q_rad_s, r_rad_s) from 1 s before it."""
+    rows = []
+    speed = 6.0 / math.sqrt(2.0)
+    for k in range(round(26.0 / DT)):
+        t_s = k * DT
+        blend = min(max(t_s - 15.0, 0.0), 1.0)
+        if k % 5 == 0:  # 10 Hz, as the master's pilot sends it
+            vel(c, speed * (1.0 - 2.0 * blend), speed, yaw=0.0)
+        c.step(DT)
+        if t_s >= 14.0:
+            _p, q, r = c.attitude_rates_rad_s()
+            rows.append((t_s, c.roll_rad, c.pitch_rad, c.yaw_rad, c.yaw_rate_rad_s, q, r))
+    return rows
+
+
+def test_attitude_rates_are_body_rates_and_yawspeed_is_not_the_heading_rate() -> None:
+    rows = fly_zigzag_corner(flying())
+    assert max(math.degrees(r[1]) for r in rows) > 8.0  # rolled against the drag of the eastward 4.2 m/s
+    assert max(math.degrees(r[2]) for r in rows) - min(math.degrees(r[2]) for r in rows) > 15.0
+    # the heading's finite difference against what ATTITUDE says
+    fd_err, r_err = [], []
+    for a, b in itertools.pairwise(rows):
+        fd = math.remainder(b[3] - a[3], 2 * math.pi) / DT
+        fd_err.append(abs(euler_yaw_rate_rad_s(b[1], b[2], b[5], b[6]) - fd))
+        r_err.append(abs(b[6] - fd))
+    assert max(fd_err) < 1e-3  # the Euler rate from (φ, θ, q, r) is the heading's rate
+    assert max(r_err) > 0.08  # yawspeed (r) is not: SITL's corner showed up to 0.11 rad/s
+    c = flying(param_overrides={"SIM_BODY_RATES": 0})
+    fly_zigzag_corner(c)
+    assert c.attitude_rates_rad_s() == (0.0, 0.0, c.yaw_rate_rad_s)
+
+
+def test_heading_wobbles_at_a_corner_as_on_sitl_unless_switched_off() -> None:
+    """SITL V4.7.0-dev at a zigzag corner, constant yaw command: the heading rose at up to 0.056–0.065 rad/s
+    for about half a second, 1.7° in all, and wobbled ±1–2° before settling."""
+    rows = fly_zigzag_corner(flying())
+    yaw_deg = [math.degrees(math.remainder(r[3], 2 * math.pi)) for r in rows]
+    rate = [r[4] for r in rows]
+    assert 1.0 < max(yaw_deg) < 2.0 and -2.0 < min(yaw_deg) < -0.5
+    assert 0.05 < max(rate) < 0.08
+    t_peak = rows[rate.index(max(rate))][0]
+    fast = [r[0] for r in rows if r[4] > 0.03 and abs(r[0] - t_peak) < 1.0]
+    assert 0.25 < fast[-1] - fast[0] < 0.8  # about half a second
+    assert all(abs(y) < 0.3 for y, r in zip(yaw_deg, rows, strict=True) if r[0] > 24.0)  # restored
+    ideal = fly_zigzag_corner(flying(param_overrides={"SIM_YAW_TILT": 0}))
+    assert all(r[3] == 0.0 and r[4] == 0.0 for r in ideal)
 
 
 def test_non_finite_target_stops_and_outside_guided_is_ignored() -> None:
