@@ -112,7 +112,11 @@ MASTER_COLUMNS: tuple[Column, ...] = (
     _C("phase", "", "master node phase: start, takeoff, formation, mission, hover, landing, landed, passive"),
     *_OWN_STATE,
     _C("heading_rad", "rad", "compass heading (0 = north, π/2 = east), wrapped to [-π, π)"),
-    _C("heading_rate_rad_s", "rad/s", "heading rate (positive = clockwise seen from above)"),
+    _C(
+        "heading_rate_rad_s",
+        "rad/s",
+        "heading rate ψ̇ (clockwise seen from above; the Euler rate, not ATTITUDE's body rate yawspeed)",
+    ),
     _C("acc_n_m_s2", "m/s²", "acceleration north (differentiated velocity)"),
     _C("acc_e_m_s2", "m/s²", "acceleration east"),
     _C("acc_d_m_s2", "m/s²", "acceleration down"),

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.mavlink.vehicle import (
+    ATTITUDE_MAX_AGE_S,
     CommandRefused,
     CommandTimeout,
     MissionItem,
@@ -368,3 +369,74 @@ async def test_position_is_none_while_the_vehicle_reports_lat_lon_zero() -> None
         await asyncio.sleep(0.05)
         assert vehicle.position is None
         await received.aclose()
+
+
+def test_heading_rate_is_the_euler_rate_not_yawspeed_at_a_tilted_corner() -> None:
+    """At a zigzag corner (rolled ~10°, pitch swinging by 30°, constant yaw command) ATTITUDE.yawspeed is
+    the body rate r; the heading rate the vehicle reports must be the heading's own derivative."""
+
+    async def body(vehicle: Vehicle, world: SimWorld) -> None:
+        await airborne(vehicle, 10.0)
+        await vehicle.link.command_long(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000
+        )
+        samples: list[tuple[float, float, float, float]] = []
+
+        def on_attitude(msg: Any) -> None:
+            samples.append((msg.time_boot_ms / 1000.0, msg.yaw, msg.yawspeed, vehicle.heading_rate_rad_s))
+
+        vehicle.link.on("ATTITUDE", on_attitude)
+        speed = 6.0 / math.sqrt(2.0)
+        for k in range(200):  # 15 s on track 45°, a 1 s blend to 135°, 4 s more; yaw 0 throughout
+            blend = min(max(k * 0.1 - 15.0, 0.0), 1.0)
+            vehicle.send_velocity_ned(speed * (1.0 - 2.0 * blend), speed, 0.0, yaw_rad=0.0)
+            await asyncio.sleep(0.1)
+        corner = [s for s in samples if s[0] >= samples[-1][0] - 6.0]
+        euler_err, yawspeed_err = [], []
+        for (t0, y0, _, _), (_t1, _y1, r1, rate1), (t2, y2, _, _) in zip(
+            corner, corner[1:], corner[2:], strict=False
+        ):
+            derivative = math.remainder(y2 - y0, 2 * math.pi) / (t2 - t0)
+            euler_err.append(abs(rate1 - derivative))
+            yawspeed_err.append(abs(r1 - derivative))
+        assert len(euler_err) > 200
+        assert max(yawspeed_err) > 0.06  # the body rate r is off by as much as SITL's
+        assert math.sqrt(sum(e * e for e in euler_err) / len(euler_err)) < 0.005
+        assert max(euler_err) < 0.02  # (a central difference over 40 ms of a heading wobbling at ~1 Hz)
+
+    fly(body)
+
+
+def test_heading_rate_without_attitude_is_the_filtered_heading_derivative() -> None:
+    """No ATTITUDE (or a stale one): the rate of GLOBAL_POSITION_INT's heading, across north (0/360°)."""
+    from swarm_follow.mavlink.connection import memory_pipe
+
+    async def main() -> None:
+        ours, theirs = memory_pipe()
+        autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+        def send(msg: Any) -> None:
+            theirs.write(msg.pack(autopilot))
+
+        send(mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3))
+        async with Vehicle.connect(ours, stream_rate_hz=None) as vehicle:
+            assert vehicle.heading_rate_rad_s == 0.0  # nothing known yet
+            hdg_cdeg = 35000
+            for k in range(30):  # +10°/s for 3 s at 10 Hz, from 350° through north to 19°
+                send(
+                    mavlink.MAVLink_global_position_int_message(
+                        1000 + 100 * k, 394825000, -3465000, 12000, 2000, 0, 0, 0, hdg_cdeg % 36000
+                    )
+                )
+                hdg_cdeg += 100
+                await asyncio.sleep(0.1)
+            assert vehicle.heading_rate_rad_s == pytest.approx(math.radians(10.0), rel=0.01)
+            # a (rolled, pitching) ATTITUDE takes over, and is dropped again once stale
+            send(mavlink.MAVLink_attitude_message(4000, 0.2, 0.1, 0.5, 0.0, 0.4, -0.05))
+            await asyncio.sleep(0.05)
+            expected = (0.4 * math.sin(0.2) - 0.05 * math.cos(0.2)) / math.cos(0.1)
+            assert vehicle.heading_rate_rad_s == pytest.approx(expected)
+            await asyncio.sleep(ATTITUDE_MAX_AGE_S + 0.1)
+            assert vehicle.heading_rate_rad_s == pytest.approx(math.radians(10.0), rel=0.01)
+
+    run_virtual(main())

@@ -40,6 +40,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm_follow.geo import GeoError, euler_yaw_rate_rad_s
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.mavlink.connstr import DEFAULT_BAUD, ConnectionSpec, open_connection
 from swarm_follow.mavlink.link import (
@@ -207,6 +208,47 @@ def _has_fix(msg: Any) -> bool:
     return not (msg.lat == 0 and msg.lon == 0)
 
 
+ATTITUDE_MAX_AGE_S = 1.0
+"""An ATTITUDE older than this no longer gives the heading rate (:attr:`Vehicle.heading_rate_rad_s`)."""
+
+
+class HeadingRateFilter:
+    """The heading's own rate where no attitude rates arrive: a finite difference of successive headings
+    (unwrapped), low-pass filtered, on the vehicle's clock.
+
+    ``ψ̇_k = ψ̇_{k−1} + α (Δψ/Δt − ψ̇_{k−1})`` with ``α = Δt / (τ + Δt)``. Samples closer than 10 ms (a
+    repeated message) or older than the last are skipped; after a gap longer than ``max_gap_s`` the filter
+    starts again (the first difference after it is taken as is)."""
+
+    def __init__(self, time_constant_s: float = 0.2, max_gap_s: float = 1.0) -> None:
+        self.time_constant_s = time_constant_s
+        self.max_gap_s = max_gap_s
+        self._last: tuple[float, float] | None = None
+        self.rate_rad_s: float | None = None
+        """The filtered heading rate (rad/s, clockwise positive); None before two samples."""
+
+    def update(self, time_s: float, heading_rad: float) -> float | None:
+        """Take a heading sample at ``time_s`` (vehicle clock, s); returns the filtered rate."""
+        if not (math.isfinite(time_s) and math.isfinite(heading_rad)):
+            return self.rate_rad_s
+        if self._last is not None:
+            dt_s = time_s - self._last[0]
+            if dt_s < 0.01:
+                return self.rate_rad_s
+            if dt_s > self.max_gap_s:
+                self.rate_rad_s = None
+            else:
+                delta = (heading_rad - self._last[1] + math.pi) % (2 * math.pi) - math.pi
+                raw = delta / dt_s
+                if self.rate_rad_s is None:
+                    self.rate_rad_s = raw
+                else:
+                    alpha = dt_s / (self.time_constant_s + dt_s)
+                    self.rate_rad_s += alpha * (raw - self.rate_rad_s)
+        self._last = (time_s, heading_rad)
+        return self.rate_rad_s
+
+
 @dataclass(frozen=True)
 class Position:
     """The vehicle's fused position and velocity (GLOBAL_POSITION_INT)."""
@@ -299,6 +341,8 @@ class Vehicle:
         """The MAVLink link under this vehicle."""
         self._statustexts: list[tuple[float, int, str]] = []
         link.on("STATUSTEXT", self._on_statustext)
+        self._heading_filter = HeadingRateFilter()
+        link.on("GLOBAL_POSITION_INT", self._on_global_position)
 
     # ------------------------------------------------------------------------------------------ connect
     @classmethod
@@ -352,6 +396,10 @@ class Vehicle:
         self._statustexts.append((self._now_s(), int(msg.severity), str(msg.text)))
         del self._statustexts[:-32]
 
+    def _on_global_position(self, msg: Any) -> None:
+        if msg.hdg != 65535:
+            self._heading_filter.update(msg.time_boot_ms / 1000.0, math.radians(msg.hdg / 100.0))
+
     @property
     def system_id(self) -> int | None:
         """The vehicle's MAVLink system id (``None`` before its first HEARTBEAT)."""
@@ -388,6 +436,27 @@ class Vehicle:
         if got is None or not _has_fix(got.msg):
             return None
         return Position.from_message(got.msg, got.received_s)
+
+    @property
+    def heading_rate_rad_s(self) -> float:
+        """The rate of the vehicle's heading (rad/s, clockwise seen from above).
+
+        From the latest ATTITUDE (if younger than :data:`ATTITUDE_MAX_AGE_S`): the Euler rate
+        ψ̇ = (q sinφ + r cosφ) / cosθ (:func:`swarm_follow.geo.euler_yaw_rate_rad_s`). Its ``yawspeed`` is the
+        body-frame rate r, which differs from ψ̇ whenever the copter is tilted and its tilt changes (by up to
+        0.11 rad/s at a zigzag corner on SITL). Without attitude rates, the filtered derivative of
+        GLOBAL_POSITION_INT's heading (:class:`HeadingRateFilter`); 0 before either."""
+        got = self.link.last_received("ATTITUDE")
+        if got is not None and self._now_s() - got.received_s <= ATTITUDE_MAX_AGE_S:
+            att = got.msg
+            try:
+                return euler_yaw_rate_rad_s(
+                    float(att.roll), float(att.pitch), float(att.pitchspeed), float(att.yawspeed)
+                )
+            except GeoError:  # a non-finite sample: fall through to the heading's own derivative
+                pass
+        rate = self._heading_filter.rate_rad_s
+        return 0.0 if rate is None else rate
 
     @property
     def home(self) -> Home | None:

@@ -114,10 +114,10 @@ def own_fix(vehicle: Any, frame: LocalFrame, clock: Clock) -> OwnFix | None:
     attitude = vehicle.link.last("ATTITUDE")
     if attitude is not None:
         heading_rad = float(attitude.yaw) % (2 * math.pi)
-        heading_rate_rad_s = float(attitude.yawspeed)
     else:
         heading_rad = pos.heading_rad if math.isfinite(pos.heading_rad) else 0.0
-        heading_rate_rad_s = 0.0
+    # the Euler rate ψ̇, not ATTITUDE.yawspeed (the body-frame rate r): see Vehicle.heading_rate_rad_s
+    heading_rate_rad_s = vehicle.heading_rate_rad_s
     return OwnFix(
         time_s=time_s,
         time_boot_ms=int(pos.time_boot_ms),
