@@ -62,6 +62,13 @@ LawParams = Annotated[
 EstimatorParams = Annotated[
     list[str] | None, typer.Option(help="An estimator parameter NAME=VALUE (repeatable).")
 ]
+SimParams = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="An embedded-simulator parameter NAME=VALUE for every vehicle (repeatable; e.g. SIM_YAW_TILT=0 "
+        "and SIM_BODY_RATES=0 for an ideal attitude)."
+    ),
+]
 
 
 class CliError(Exception):
@@ -182,6 +189,7 @@ def run(
     landing_spacing: LandingSpacing = 8.0,
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
+    sim_param: SimParams = None,
 ) -> None:
     """Fly the whole swarm: simulator, one process per drone, follow the mission, land, summarise."""
     from swarm_follow import runner
@@ -221,6 +229,7 @@ def run(
         controller_params=_params("--controller-param", controller_param),
         estimator_params=_params("--estimator-param", estimator_param),
         landing_spacing_m=landing_spacing,
+        sim_params=_params("--sim-param", sim_param),
     )
     try:
         settings.validate()
@@ -406,6 +415,7 @@ def sim(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     wind: Annotated[str, typer.Option(help="Steady wind N,E,D in m/s (e.g. 3,0,0).")] = "",
     gps_noise: Annotated[float, typer.Option(help="GPS position noise, m (1σ).")] = 0.0,
+    param: SimParams = None,
 ) -> None:
     """Run the embedded ArduCopter-like simulator: vehicle i on TCP 5760+10·i, like SITL, until Ctrl-C."""
     from swarm_follow.sim.command import run_sim
@@ -423,6 +433,7 @@ def sim(
         spacing_m=ground_spacing,
         wind=wind,
         gps_noise_m=gps_noise,
+        params=_params("--param", param),
     )
     raise typer.Exit(code)
 

@@ -93,6 +93,9 @@ class RunSettings:
     """Extra parameters of the estimator (e.g. ``assumed_min_latency_s``)."""
     landing_spacing_m: float = 8.0
     """Spacing of the landing formation (the followers' ``landing_spacing_m``)."""
+    sim_params: dict[str, float] = field(default_factory=dict)
+    """Embedded simulator parameters NAME=VALUE for every vehicle (its ArduCopter ones and its ``SIM_*``
+    switches, e.g. ``SIM_YAW_TILT 0`` and ``SIM_BODY_RATES 0`` for an ideal attitude)."""
     # virtual-time network model
     latency_s: float = 0.0
     jitter_s: float = 0.0
@@ -126,6 +129,14 @@ class RunSettings:
         if not 0.0 <= self.loss < 1.0:
             raise ValueError(f"loss must be in [0, 1), got {self.loss}")
         formations.get_formation(self.formation).body_offsets(self.followers + 1, self.spacing_m)
+        if self.sim_params:
+            from swarm_follow.sim.copter import DEFAULT_PARAMS, PARAM_ALIASES
+
+            if self.backend != "embedded":
+                raise ValueError("simulator parameters apply to the embedded backend only")
+            unknown = [n for n in self.sim_params if n not in DEFAULT_PARAMS.keys() | PARAM_ALIASES.keys()]
+            if unknown:
+                raise ValueError(f"unknown simulator parameter {unknown[0]!r}")
         if self.controller != "ardupilot-follow":
             controllers.make_controller(self.controller, **self.controller_params)
         estimation.make_estimator(self.estimator, **self.estimator_params)
@@ -361,6 +372,7 @@ async def fly_virtual_async(
             spacing_m=GROUND_SPACING_M,
             ready_delay_s=0.0,
             seed=settings.seed,
+            params=dict(settings.sim_params),
         )
     )
     if bus is None:
@@ -537,6 +549,8 @@ class RealtimeRun:
                 argv += ["--sitl-binary", str(s.sitl_binary)]
         else:
             argv = ["sim", *common, "--ready-delay", str(s.ready_delay_s), "--seed", str(s.seed)]
+            for name, value in s.sim_params.items():
+                argv += ["--param", f"{name}={value!r}"]
         self.sim = await self._spawn("simulator", argv, stdout_pipe=True)
         assert self.sim.process.stdout is not None
         ready = 0

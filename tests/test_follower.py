@@ -236,3 +236,39 @@ def test_followers_report_how_they_hear_the_master(short_mission: Path) -> None:
     # The master sends 10 Hz; this follower misses 30 % of it (the bus drops per packet and subscriber).
     assert all(5 <= p.rx_rate_hz <= 9 for p in heard), [p.rx_rate_hz for p in heard]
     assert all(15 <= p.rx_loss_pct <= 45 for p in heard), [p.rx_loss_pct for p in heard]
+
+
+def _corner_rates(master: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(heading_deg, logged heading rate, the heading's central difference) around the mission's corner."""
+    m = master[master["phase"] == "mission"].drop_duplicates("time_boot_ms")
+    t_s = m["time_boot_ms"].to_numpy(float) / 1000.0
+    heading = np.unwrap(m["heading_rad"].to_numpy(float))
+    derivative = (heading[2:] - heading[:-2]) / (t_s[2:] - t_s[:-2])
+    logged = m["heading_rate_rad_s"].to_numpy(float)[1:-1]
+    return np.degrees(heading - heading[0]), logged, derivative
+
+
+def test_master_publishes_the_heading_rate_not_yawspeed(short_mission: Path) -> None:
+    """The master's heading wobbles at the corner (the simulator's tilt–yaw disturbance, as on SITL) while
+    its tilt changes: what it logs and broadcasts as its heading rate is the heading's derivative (its
+    ATTITUDE.yawspeed differs by up to ~0.1 rad/s there); with the effects off the heading holds still."""
+    result = _fly(short_mission)
+    heading_deg, logged, derivative = _corner_rates(result.master)
+    assert np.ptp(heading_deg) > 0.8  # it did wobble
+    assert np.max(np.abs(derivative)) > 0.04
+    assert np.max(np.abs(logged - derivative)) < 0.02
+    believed = result.followers["2"]["master_heading_rate_rad_s"].to_numpy(float)
+    assert np.nanmax(np.abs(believed)) > 0.03  # the follower heard the rate (its estimator's view of it)
+    ideal = _fly(short_mission, sim_params={"SIM_YAW_TILT": 0, "SIM_BODY_RATES": 0})
+    heading_deg, logged, _ = _corner_rates(ideal.master)
+    assert np.ptp(heading_deg) == 0.0 and np.all(logged == 0.0)
+
+
+def test_simulator_parameters_are_checked() -> None:
+    with pytest.raises(ValueError, match="unknown simulator parameter 'SIM_NOPE'"):
+        RunSettings(sim_params={"SIM_NOPE": 1}).validate()
+    with pytest.raises(ValueError, match="embedded backend only"):
+        RunSettings(backend="ardupilot", sim_params={"SIM_YAW_TILT": 0}).validate()
+    with pytest.raises(ValueError, match="unknown simulator parameter"):
+        RunSettings(sim_params={"sim_yaw_tilt": 0}).validate()  # names as ArduPilot spells them
+    RunSettings(sim_params={"SIM_YAW_TILT": 0, "ATC_ANG_YAW_P": 3.0}).validate()

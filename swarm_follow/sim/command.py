@@ -74,6 +74,7 @@ def run_sim(
     spacing_m: float = 5.0,
     wind: str = "",
     gps_noise_m: float = 0.0,
+    params: dict[str, float] | None = None,
     stdout: TextIO | None = None,
     stderr: TextIO | None = None,
 ) -> int:
@@ -102,6 +103,7 @@ def run_sim(
             ready_delay_s=ready_delay_s,
             wind_ned_m_s=wind_ned,
             gps_noise_m=gps_noise_m,
+            params=dict(params or {}),
         )
         world = SimWorld(config)
     except (SimArgumentError, SimConfigError, ConnectionStringError) as exc:

@@ -157,6 +157,7 @@ async def test_tcp_servers_per_vehicle_with_several_clients_each() -> None:
         ({"out": ["tcp:127.0.0.1:1"]}, "--out"),
         ({"out": ["nonsense"]}, "nonsense"),
         ({"wind": "5"}, "--wind"),
+        ({"params": {"SIM_NOPE": 1.0}}, "SIM_NOPE"),
     ],
 )
 def test_run_sim_rejects_bad_input_with_one_line_and_code_2(kwargs: dict[str, object], message: str) -> None:
