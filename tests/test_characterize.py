@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 
-from swarm_follow.sitl.characterize import main
+from swarm_follow.sitl.characterize import analyse_corner, attitude_rows_from_tlog, main
 
 
 def test_characterize_embedded_prints_the_sitl_like_step(capsys: pytest.CaptureFixture[str]) -> None:
@@ -34,6 +35,30 @@ def test_characterize_modes_land_like_sitl(capsys: pytest.CaptureFixture[str]) -
     assert touchdown_s == pytest.approx(28.0, abs=1.0)
     assert disarmed_s == pytest.approx(31.0, abs=1.2)
     assert re.search(r"RTL from [\d.]+ m: home [\d.]+ s, disarmed [\d.]+ s", line), line
+
+
+def test_characterize_corner_measures_the_heading_wobble_and_keeps_a_small_tlog(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SITL V4.7.0-dev at this corner: heading wobble ±1–2°, |yawspeed − ψ̇| up to 0.11 rad/s, the Euler
+    rate within 0.026 rad/s (RMS 0.002)."""
+    tlog_path = tmp_path / "corner.tlog"
+    assert main(["--speeds", "1", "--hold", "1", "--corner", "--tlog", str(tlog_path)]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    m = re.search(
+        r"heading wobble ([\d.]+) deg .*\|yawspeed - heading rate\| up to ([\d.]+) rad/s, Euler rate within "
+        r"([\d.]+) \(RMS ([\d.]+)\)",
+        line,
+    )
+    assert m is not None, line
+    wobble_deg, yawspeed_error, euler_error, euler_rms = (float(x) for x in m.groups())
+    assert 1.5 < wobble_deg < 4.0
+    assert 0.08 < yawspeed_error < 0.16
+    assert euler_error < 0.03 and euler_rms < 0.005
+    assert 5_000 < tlog_path.stat().st_size < 50_000
+    assert analyse_corner(attitude_rows_from_tlog(tlog_path)).yawspeed_error_max_rad_s == pytest.approx(
+        yawspeed_error, abs=1e-3
+    )
 
 
 @pytest.mark.parametrize(

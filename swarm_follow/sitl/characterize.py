@@ -11,6 +11,13 @@ autopilot's shaping and the telemetry age, as :mod:`swarm_follow.design` defines
 and reports the distance flown while commanded, when the copter starts braking after the last command and
 when it has stopped (speed below ``stop_speed_m_s``).
 
+:func:`corner_flight` flies the zigzag mission's corner (6 m/s on track 45°, a 1 s blend to track 135°)
+with a constant yaw command and records every ATTITUDE; :func:`analyse_corner` measures the heading's
+wobble and compares ATTITUDE's ``yawspeed`` (the body rate r) and the Euler rate ψ̇ from
+:func:`swarm_follow.geo.euler_yaw_rate_rad_s` with the heading's own central difference. ``--corner``
+runs it; ``--tlog PATH`` also keeps the corner's ATTITUDE and GLOBAL_POSITION_INT packets as a ``.tlog``
+(a few tens of kB: the fixture of ``tests/test_heading_rate.py``).
+
 ``python -m swarm_follow.sitl.characterize`` prints a line per step (τ, θ, K, distance, braking and
 stopping times, peak speed): on the embedded simulator in virtual time by default, or on any vehicle with
 ``--connect tcp:127.0.0.1:5760 --speedup K`` (e.g. an instance of ``swarm-follow sitl``). It is the
@@ -25,11 +32,13 @@ import contextlib
 import math
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from swarm_follow.design import VelocityModel, fit_velocity_response
+from swarm_follow.geo import euler_yaw_rate_rad_s
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -109,6 +118,120 @@ async def velocity_step(
         step_start_s=step_start_s,
         last_command_s=last_command_s - (1.0 / rate_hz),
     )
+
+
+CORNER_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT")
+"""What :func:`corner_flight` keeps in its ``.tlog``."""
+
+
+async def corner_flight(
+    vehicle: Any,
+    *,
+    speed_m_s: float = 6.0,
+    leg_s: float = 10.0,
+    blend_s: float = 1.0,
+    after_s: float = 8.0,
+    rate_hz: float = 10.0,
+    speedup: float = 1.0,
+    tlog_path: str | Path | None = None,
+) -> np.ndarray:
+    """Fly ``leg_s`` on track 45° at ``speed_m_s``, blend the velocity command to track 135° over
+    ``blend_s``, fly on for ``after_s``; yaw 0 throughout. Returns every ATTITUDE from the blend's start on
+    as rows (time_boot_s, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed); ``tlog_path`` keeps the
+    :data:`CORNER_MESSAGES` of that window. The vehicle must hover in GUIDED with telemetry requested."""
+    from swarm_follow import tlog
+
+    if not (speed_m_s > 0 and leg_s > 0 and blend_s > 0 and after_s > 0 and rate_hz > 0 and speedup > 0):
+        raise ValueError("speed, times, rate and speedup must be > 0")
+    rows: list[tuple[float, ...]] = []
+    recording = [False]
+    writer = tlog.TlogWriter(tlog_path) if tlog_path is not None else None
+    stamp_us = tlog._unix_clock()
+
+    def on_message(msg: Any) -> None:
+        if not recording[0]:
+            return
+        if msg.get_type() == "ATTITUDE":
+            rows.append((msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
+                         msg.pitchspeed, msg.yawspeed))  # fmt: skip
+        if writer is not None:
+            writer.write(msg.get_msgbuf(), stamp_us())
+
+    removers = [vehicle.link.on(name, on_message) for name in CORNER_MESSAGES]
+    along = speed_m_s / math.sqrt(2.0)
+    try:
+        n_leg, n_blend, n_after = (max(1, round(x * rate_hz)) for x in (leg_s, blend_s, after_s))
+        for k in range(n_leg + n_blend + n_after):
+            blend = min(max((k - n_leg) / n_blend, 0.0), 1.0)
+            recording[0] = k >= n_leg - round(rate_hz)  # from a second before the blend
+            vehicle.send_velocity_ned(along * (1.0 - 2.0 * blend), along, 0.0, 0.0)
+            await asyncio.sleep(1.0 / rate_hz / speedup)
+        vehicle.hold()
+    finally:
+        for remove in removers:
+            remove()
+        if writer is not None:
+            writer.close()
+    return np.array(rows, dtype=float).reshape(-1, 7)
+
+
+@dataclass(frozen=True)
+class CornerAnalysis:
+    """The heading at a corner flown with a constant yaw command, and how well each rate describes it."""
+
+    roll_max_deg: float
+    pitch_range_deg: float
+    heading_range_deg: float
+    """Peak-to-peak wobble of the heading."""
+    heading_rate_peak_rad_s: float
+    """Largest |ψ̇| of the heading's central difference."""
+    yawspeed_error_max_rad_s: float
+    """Largest |yawspeed − ψ̇| (the body rate r taken for the heading rate)."""
+    euler_error_max_rad_s: float
+    """Largest |ψ̇_Euler − ψ̇| (:func:`swarm_follow.geo.euler_yaw_rate_rad_s`)."""
+    euler_error_rms_rad_s: float
+    samples: int
+
+
+def analyse_corner(rows: np.ndarray) -> CornerAnalysis:
+    """:class:`CornerAnalysis` of ATTITUDE rows (time_boot_s, roll, pitch, yaw, p, q, r), as
+    :func:`corner_flight` returns them or a ``.tlog`` holds them; repeated samples are dropped."""
+    _, keep = np.unique(rows[:, 0], return_index=True)
+    rows = rows[np.sort(keep)]
+    if len(rows) < 3:
+        raise ValueError("need at least three ATTITUDE samples")
+    t_s, roll, pitch, yaw, _p, q, r = rows.T
+    heading = np.unwrap(yaw)
+    derivative = (heading[2:] - heading[:-2]) / (t_s[2:] - t_s[:-2])
+    mid = slice(1, -1)
+    euler = euler_yaw_rate_rad_s(roll[mid], pitch[mid], q[mid], r[mid])
+    euler_error = np.abs(euler - derivative)
+    return CornerAnalysis(
+        roll_max_deg=float(np.degrees(np.max(np.abs(roll)))),
+        pitch_range_deg=float(np.degrees(np.ptp(pitch))),
+        heading_range_deg=float(np.degrees(np.ptp(heading))),
+        heading_rate_peak_rad_s=float(np.max(np.abs(derivative))),
+        yawspeed_error_max_rad_s=float(np.max(np.abs(r[mid] - derivative))),
+        euler_error_max_rad_s=float(np.max(euler_error)),
+        euler_error_rms_rad_s=float(np.sqrt(np.mean(euler_error**2))),
+        samples=len(rows),
+    )
+
+
+def attitude_rows_from_tlog(path: str | Path) -> np.ndarray:
+    """The ATTITUDE rows (as :func:`analyse_corner` takes them) of a ``.tlog``, parsed by pymavlink."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from swarm_follow.tlog import read_tlog
+
+    parser = mavlink.MAVLink(None)
+    rows = []
+    for _time_us, packet in read_tlog(path):
+        for msg in parser.parse_buffer(packet) or []:
+            if msg.get_type() == "ATTITUDE":
+                rows.append((msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
+                             msg.pitchspeed, msg.yawspeed))  # fmt: skip
+    return np.array(rows, dtype=float).reshape(-1, 7)
 
 
 @dataclass(frozen=True)
@@ -230,14 +353,18 @@ async def characterize(
     speedup: float = 1.0,
     hold_s: float = 6.0,
     modes: bool = False,
-) -> tuple[list[StepAnalysis], ModeTimes | None]:
+    corner: bool = False,
+    tlog_path: str | Path | None = None,
+) -> tuple[list[StepAnalysis], ModeTimes | None, CornerAnalysis | None]:
     """Connect, take off to 10 m in GUIDED and fly one :func:`velocity_step` per speed; analyse each. With
-    ``modes``, land and then measure :func:`mode_times` too."""
+    ``corner``, then fly :func:`corner_flight` (its ``.tlog`` to ``tlog_path``); with ``modes``, land and
+    then measure :func:`mode_times` too."""
     from swarm_follow.mavlink.vehicle import Vehicle
     from swarm_follow.nodes.common import request_telemetry
 
     steps = []
     times = None
+    corner_analysis = None
     async with Vehicle.connect(connection, connect_timeout_s=10.0) as vehicle:
         await request_telemetry(vehicle)
         await vehicle.wait_ready(timeout_s=120.0 / speedup + 10.0)
@@ -245,23 +372,28 @@ async def characterize(
         for speed_m_s in speeds_m_s:
             record = await velocity_step(vehicle, speed_m_s=speed_m_s, hold_s=hold_s, speedup=speedup)
             steps.append(analyse_step(record, speed_m_s=speed_m_s))
+        if corner:
+            rows = await corner_flight(vehicle, speedup=speedup, tlog_path=tlog_path)
+            corner_analysis = analyse_corner(rows)
         if modes:
             await vehicle.land()
             await _wait_disarmed(vehicle, _boot_s(vehicle), 120.0, speedup)
             await asyncio.sleep(3.0 / speedup)
             times = await mode_times(vehicle, speedup=speedup)
-    return steps, times
+    return steps, times, corner_analysis
 
 
 async def _characterize_embedded(
-    speeds_m_s: list[float], hold_s: float, modes: bool
-) -> tuple[list[StepAnalysis], ModeTimes | None]:
+    speeds_m_s: list[float], hold_s: float, modes: bool, corner: bool, tlog_path: str | None
+) -> tuple[list[StepAnalysis], ModeTimes | None, CornerAnalysis | None]:
     from swarm_follow.sim.world import SimConfig, SimWorld
 
     world = SimWorld(SimConfig(n_vehicles=1, ready_delay_s=2.0))
     task = asyncio.create_task(world.run())
     try:
-        return await characterize(world.connect(0), speeds_m_s, hold_s=hold_s, modes=modes)
+        return await characterize(
+            world.connect(0), speeds_m_s, hold_s=hold_s, modes=modes, corner=corner, tlog_path=tlog_path
+        )
     finally:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
@@ -278,6 +410,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speeds", default="1,4", help="step sizes, m/s, comma-separated")
     parser.add_argument("--hold", type=float, default=6.0, help="seconds each step is commanded")
     parser.add_argument("--modes", action="store_true", help="then time LAND from 20 m and RTL from ~37 m")
+    parser.add_argument(
+        "--corner",
+        action="store_true",
+        help="then fly the zigzag corner: heading wobble, yawspeed vs Euler rate",
+    )
+    parser.add_argument("--tlog", default=None, help="with --corner: keep the corner's ATTITUDE as a .tlog")
     args = parser.parse_args(argv)
     try:
         speeds_m_s = [float(x) for x in args.speeds.split(",")]
@@ -289,15 +427,23 @@ def main(argv: list[str] | None = None) -> int:
             from swarm_follow.mavlink.connstr import parse_connection
 
             parse_connection(args.connect)
-            steps, times = asyncio.run(
+            steps, times, corner = asyncio.run(
                 characterize(
-                    args.connect, speeds_m_s, speedup=args.speedup, hold_s=args.hold, modes=args.modes
+                    args.connect,
+                    speeds_m_s,
+                    speedup=args.speedup,
+                    hold_s=args.hold,
+                    modes=args.modes,
+                    corner=args.corner,
+                    tlog_path=args.tlog,
                 )
             )
         else:
             from swarm_follow.vtime import run_virtual
 
-            steps, times = run_virtual(_characterize_embedded(speeds_m_s, args.hold, args.modes))
+            steps, times, corner = run_virtual(
+                _characterize_embedded(speeds_m_s, args.hold, args.modes, args.corner, args.tlog)
+            )
     except KeyboardInterrupt:
         return 130
     except Exception as exc:  # one line, no traceback: a CLI
@@ -317,15 +463,28 @@ def main(argv: list[str] | None = None) -> int:
             f"{times.land_touchdown_s:.1f} s, disarmed {times.land_disarmed_s:.1f} s; RTL from "
             f"{times.rtl_distance_m:.1f} m: home {times.rtl_home_s:.1f} s, disarmed {times.rtl_disarmed_s:.1f} s"
         )
+    if corner is not None:
+        c = corner
+        print(
+            f"{backend}: corner (roll up to {c.roll_max_deg:.1f} deg, pitch over {c.pitch_range_deg:.1f} deg): "
+            f"heading wobble {c.heading_range_deg:.2f} deg peak to peak, up to {c.heading_rate_peak_rad_s:.3f} "
+            f"rad/s; |yawspeed - heading rate| up to {c.yawspeed_error_max_rad_s:.3f} rad/s, Euler rate "
+            f"within {c.euler_error_max_rad_s:.3f} (RMS {c.euler_error_rms_rad_s:.4f}) rad/s; {c.samples} samples"
+        )
     return 0
 
 
 __all__ = [
+    "CORNER_MESSAGES",
+    "CornerAnalysis",
     "ModeTimes",
     "StepAnalysis",
     "StepRecord",
+    "analyse_corner",
     "analyse_step",
+    "attitude_rows_from_tlog",
     "characterize",
+    "corner_flight",
     "main",
     "mode_times",
     "take_off",
