@@ -124,6 +124,12 @@ CORNER_MESSAGES = ("ATTITUDE", "GLOBAL_POSITION_INT")
 """What :func:`corner_flight` keeps in its ``.tlog``."""
 
 
+def _attitude_row(msg: Any) -> tuple[float, ...]:
+    """(time_boot_s, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed) of an ATTITUDE message."""
+    return (msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+            msg.yawspeed)  # fmt: skip
+
+
 async def corner_flight(
     vehicle: Any,
     *,
@@ -152,8 +158,7 @@ async def corner_flight(
         if not recording[0]:
             return
         if msg.get_type() == "ATTITUDE":
-            rows.append((msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
-                         msg.pitchspeed, msg.yawspeed))  # fmt: skip
+            rows.append(_attitude_row(msg))
         if writer is not None:
             writer.write(msg.get_msgbuf(), stamp_us())
 
@@ -229,8 +234,7 @@ def attitude_rows_from_tlog(path: str | Path) -> np.ndarray:
     for _time_us, packet in read_tlog(path):
         for msg in parser.parse_buffer(packet) or []:
             if msg.get_type() == "ATTITUDE":
-                rows.append((msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw, msg.rollspeed,
-                             msg.pitchspeed, msg.yawspeed))  # fmt: skip
+                rows.append(_attitude_row(msg))
     return np.array(rows, dtype=float).reshape(-1, 7)
 
 
