@@ -271,4 +271,4 @@ def test_simulator_parameters_are_checked() -> None:
         RunSettings(backend="ardupilot", sim_params={"SIM_YAW_TILT": 0}).validate()
     with pytest.raises(ValueError, match="unknown simulator parameter"):
         RunSettings(sim_params={"sim_yaw_tilt": 0}).validate()  # names as ArduPilot spells them
-    RunSettings(sim_params={"SIM_YAW_TILT": 0, "ATC_ANG_YAW_P": 3.0}).validate()
+    RunSettings(sim_params={"SIM_YAW_TILT": 0, "WPNAV_ACCEL": 300.0}).validate()

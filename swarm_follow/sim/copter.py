@@ -55,9 +55,10 @@ Two layers, as in ArduCopter:
    ATC_INPUT_TC. The heading itself departs from the attitude target when the tilt changes (``SIM_YAW_TILT``),
    as SITL's does: keeping a constant heading while the pitch changes at θ̇ with the copter rolled by φ takes
    the body yaw rate ``r_tilt = −θ̇ sinφ`` (the kinematic relation below), and the yaw axis (weak, slow) delivers
-   it only with the lag :data:`YAW_AXIS_LAG_S`, while ATC_ANG_YAW_P pulls the heading back::
+   it only with the lag :data:`YAW_AXIS_LAG_S`, while the heading error δ is pulled back with the gain
+   :data:`YAW_TILT_RESTORE_PER_S` (an effective model of SITL's heading, not ArduCopter's yaw gains)::
 
-       r_cmd = r_tilt − ATC_ANG_YAW_P·δ,   r_yaw' = (r_cmd − r_yaw)/YAW_AXIS_LAG_S,
+       r_cmd = r_tilt − YAW_TILT_RESTORE_PER_S·δ,   r_yaw' = (r_cmd − r_yaw)/YAW_AXIS_LAG_S,
        δ' = (r_yaw − r_tilt)·cosφ/cosθ,    ψ = ψ_attitude target + δ
 
    At a zigzag corner on SITL (roll 10°, pitch −9° → +10°, constant yaw command) the heading rose at up to
@@ -95,7 +96,6 @@ PSC_VELZ_P           5 1/s        vertical velocity gain
 ANGLE_MAX            3000 cdeg    tilt limit → horizontal acceleration limit g·tan(ANGLE_MAX)
 ATC_SLEW_YAW         6000 cdeg/s  yaw slew-rate limit
 ATC_INPUT_TC         0.15 s       attitude (and yaw) first-order response time constant
-ATC_ANG_YAW_P        4.5 1/s      yaw angle gain: pulls the heading back after a tilt disturbance
 LAND_SPEED           50 cm/s      final descent rate (below LAND_ALT_LOW)
 LAND_ALT_LOW         1000 cm      altitude below which LAND descends at LAND_SPEED
 RTL_ALT              1500 cm      RTL return altitude (climbs to max(RTL_ALT, current))
@@ -164,9 +164,14 @@ _LAND_DETECT_S = 2.4
 of throttle at its lower limit, which it reaches only after the vertical controller has wound down on the
 ground. Fitted: in LAND from 20 m, SITL V4.7.0-dev's HEARTBEAT showed it disarmed 3.3 s after its altitude
 read < 0.2 m, the simulator 2.9–3.9 s with this value (heartbeats come at 1 Hz; 1.0 s gave 2.0 s)."""
-YAW_AXIS_LAG_S = 0.7
+YAW_AXIS_LAG_S = 0.5
 """Time constant with which the yaw axis delivers the body yaw rate a tilt change asks for (``SIM_YAW_TILT``,
-module docstring, "Yaw"): fitted to SITL's heading wobble at zigzag corners."""
+module docstring, "Yaw"). With :data:`YAW_TILT_RESTORE_PER_S`, fitted to SITL's heading at zigzag corners
+(rises at up to 0.056–0.065 rad/s for about half a second, 1.7° in all; never faster than ~0.065 rad/s):
+here +1.6° / −0.8° and −0.056…+0.064 rad/s. (0.7 s with 4.5 1/s gave the rise too, but swung back
+to −1.2° at 0.082 rad/s.)"""
+YAW_TILT_RESTORE_PER_S = 1.5
+"""Gain (1/s) with which the heading error of a tilt change is pulled back (see :data:`YAW_AXIS_LAG_S`)."""
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
 
 
@@ -238,7 +243,6 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "MAV_SYSID": (1, ParamType.INT16),
     "MAV_GCS_SYSID": (255, ParamType.INT16),
     "ANGLE_MAX": (3000, ParamType.INT16),
-    "ATC_ANG_YAW_P": (4.5, ParamType.REAL32),
     "ATC_INPUT_TC": (0.15, ParamType.REAL32),
     "ATC_SLEW_YAW": (6000, ParamType.REAL32),
     "DISARM_DELAY": (10, ParamType.INT8),
@@ -1410,7 +1414,7 @@ class SimCopter:
         error_rate = 0.0
         if int(params["SIM_YAW_TILT"]):
             r_tilt = -pitch_rate * math.sin(roll)
-            r_cmd = r_tilt - params["ATC_ANG_YAW_P"] * self._yaw_tilt_error_rad
+            r_cmd = r_tilt - YAW_TILT_RESTORE_PER_S * self._yaw_tilt_error_rad
             self._yaw_axis_rate_rad_s += (r_cmd - self._yaw_axis_rate_rad_s) * min(1.0, dt_s / YAW_AXIS_LAG_S)
             error_rate = (self._yaw_axis_rate_rad_s - r_tilt) * math.cos(roll) / max(math.cos(pitch), 0.1)
             self._yaw_tilt_error_rad += error_rate * dt_s

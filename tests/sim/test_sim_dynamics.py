@@ -162,12 +162,13 @@ def test_attitude_rates_are_body_rates_and_yawspeed_is_not_the_heading_rate() ->
 
 def test_heading_wobbles_at_a_corner_as_on_sitl_unless_switched_off() -> None:
     """SITL V4.7.0-dev at a zigzag corner, constant yaw command: the heading rose at up to 0.056–0.065 rad/s
-    for about half a second, 1.7° in all, and wobbled ±1–2° before settling."""
+    for about half a second, 1.7° in all, and wobbled ±1–2° (never faster than ~0.065 rad/s) before
+    settling."""
     rows = fly_zigzag_corner(flying())
     yaw_deg = [math.degrees(math.remainder(r[3], 2 * math.pi)) for r in rows]
     rate = [r[4] for r in rows]
     assert 1.0 < max(yaw_deg) < 2.0 and -2.0 < min(yaw_deg) < -0.5
-    assert 0.05 < max(rate) < 0.08
+    assert max(rate) > 0.05 and max(abs(x) for x in rate) < 0.07  # SITL: up to 0.059–0.065 rad/s
     t_peak = rows[rate.index(max(rate))][0]
     fast = [r[0] for r in rows if r[4] > 0.03 and abs(r[0] - t_peak) < 1.0]
     assert 0.25 < fast[-1] - fast[0] < 0.8  # about half a second
