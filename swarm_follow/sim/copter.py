@@ -54,16 +54,21 @@ Two layers, as in ArduCopter:
 3. **Yaw**: the yaw target is slewed at ≤ ATC_SLEW_YAW, the attitude target follows it with the lag
    ATC_INPUT_TC. The heading itself departs from the attitude target when the tilt changes (``SIM_YAW_TILT``),
    as SITL's does: keeping a constant heading while the pitch changes at θ̇ with the copter rolled by φ takes
-   the body yaw rate ``r_tilt = −θ̇ sinφ`` (the kinematic relation below), and the yaw axis (weak, slow) delivers
-   it only with the lag :data:`YAW_AXIS_LAG_S`, while the heading error δ is pulled back with the gain
-   :data:`YAW_TILT_RESTORE_PER_S` (an effective model of SITL's heading, not ArduCopter's yaw gains)::
+   the body yaw rate ``r_tilt = −θ̇ sinφ`` (the kinematic relation below). The yaw axis delivers only the
+   fraction :data:`YAW_TILT_DELIVERED` of it, with the lag :data:`YAW_AXIS_LAG_S`, and pulls the heading error
+   δ back only very slowly (:data:`YAW_TILT_RESTORE_PER_S`). This is an effective model fitted to SITL's
+   heading, not ArduCopter's yaw controller::
 
-       r_cmd = r_tilt − YAW_TILT_RESTORE_PER_S·δ,   r_yaw' = (r_cmd − r_yaw)/YAW_AXIS_LAG_S,
+       r_cmd = YAW_TILT_DELIVERED·r_tilt − YAW_TILT_RESTORE_PER_S·δ,   r_yaw' = (r_cmd − r_yaw)/YAW_AXIS_LAG_S,
        δ' = (r_yaw − r_tilt)·cosφ/cosθ,    ψ = ψ_attitude target + δ
 
-   At a zigzag corner on SITL (roll 10°, pitch −9° → +10°, constant yaw command) the heading rose at up to
-   0.056–0.065 rad/s for about half a second, 1.7° in all, then came back: this reproduces it (measured in
-   ``tests/sim/test_sim_dynamics.py``). ``SIM_YAW_TILT 0`` holds the heading exactly on its target (δ = 0).
+   At a zigzag corner on SITL V4.7.0-dev (``tests/fixtures/corner_sitl.tlog``: roll 10°, pitch −9° → +20°
+   → +10°, constant yaw command) the heading rose 1.7° at up to 0.064 rad/s while the pitch swung, crept on
+   to 2.5° while it kept rising, fell back to 1.7° with it, and was still 1.6° five seconds later. Fed that
+   flight's roll and pitch, the model follows its heading within 0.05° RMS (``tests/sim/test_sim_dynamics.py``).
+   So the heading at a constant yaw command is a function of the path the tilt has taken: a zigzag's next
+   corner, whose pitch swings back, takes it back. ``SIM_YAW_TILT 0`` holds the heading exactly on its
+   target (δ = 0).
 4. **Attitude rates**: ATTITUDE's rollspeed, pitchspeed, yawspeed are the body-frame rates (p, q, r), as a
    real flight controller sends them, from the Euler angles and their rates (``swarm_follow.geo``'s
    :func:`~swarm_follow.geo.body_rates_rad_s`: ``p = φ̇ − ψ̇ sinθ``, ``q = θ̇ cosφ + ψ̇ sinφ cosθ``,
@@ -164,14 +169,20 @@ _LAND_DETECT_S = 2.4
 of throttle at its lower limit, which it reaches only after the vertical controller has wound down on the
 ground. Fitted: in LAND from 20 m, SITL V4.7.0-dev's HEARTBEAT showed it disarmed 3.3 s after its altitude
 read < 0.2 m, the simulator 2.9–3.9 s with this value (heartbeats come at 1 Hz; 1.0 s gave 2.0 s)."""
-YAW_AXIS_LAG_S = 0.5
-"""Time constant with which the yaw axis delivers the body yaw rate a tilt change asks for (``SIM_YAW_TILT``,
-module docstring, "Yaw"). With :data:`YAW_TILT_RESTORE_PER_S`, fitted to SITL's heading at zigzag corners
-(rises at up to 0.056–0.065 rad/s for about half a second, 1.7° in all; never faster than ~0.065 rad/s):
-here +1.6° / −0.8° and −0.056…+0.064 rad/s. (0.7 s with 4.5 1/s gave the rise too, but swung back
-to −1.2° at 0.082 rad/s.)"""
-YAW_TILT_RESTORE_PER_S = 1.5
-"""Gain (1/s) with which the heading error of a tilt change is pulled back (see :data:`YAW_AXIS_LAG_S`)."""
+YAW_TILT_DELIVERED = 0.48
+"""Fraction of the body yaw rate a tilt change asks for that the yaw axis delivers (``SIM_YAW_TILT``, module
+docstring, "Yaw"). With :data:`YAW_AXIS_LAG_S` and :data:`YAW_TILT_RESTORE_PER_S`, least-squares fitted to
+SITL V4.7.0-dev's heading over a zigzag corner (``tests/fixtures/corner_sitl.tlog``): 0.040° RMS. An earlier
+guess from summary figures alone (all of it delivered, 0.5 s lag, pulled back at 1.5 1/s) made the heading
+swing back within 2 s, where SITL's stays: 1.66° RMS off that recording."""
+YAW_AXIS_LAG_S = 0.1
+"""Time constant (s) with which the yaw axis delivers its share of the tilt's body yaw rate."""
+YAW_TILT_RESTORE_PER_S = 0.01
+"""Rate (1/s) at which the heading error of a tilt change is pulled back: next to none within a flight's
+corner (SITL's stays for seconds), but it keeps the heading from drifting without bound over many loops."""
+IDEAL_ATTITUDE: dict[str, float] = {"SIM_BODY_RATES": 0.0, "SIM_YAW_TILT": 0.0}
+"""Simulator parameters that turn off the attitude effects SITL shows (body rates in ATTITUDE, the heading's
+wobble when the tilt changes): for flights that test something else against bounds set without them."""
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
 
 
@@ -440,6 +451,30 @@ class Truth:
     landed: bool
 
 
+class TiltYawDisturbance:
+    """The heading's departure δ from the attitude target when the tilt changes (module docstring, "Yaw"):
+    the yaw axis delivers :data:`YAW_TILT_DELIVERED` of the body yaw rate ``−θ̇ sinφ`` that would hold the
+    heading, with the lag :data:`YAW_AXIS_LAG_S`, and pulls δ back at :data:`YAW_TILT_RESTORE_PER_S`."""
+
+    def __init__(self) -> None:
+        self.error_rad = 0.0
+        """δ (rad, clockwise)."""
+        self.yaw_axis_rate_rad_s = 0.0
+        """The body yaw rate the yaw axis delivers for the tilt change."""
+
+    def reset(self) -> None:
+        self.error_rad = self.yaw_axis_rate_rad_s = 0.0
+
+    def step(self, dt_s: float, roll_rad: float, pitch_rad: float, pitch_rate_rad_s: float) -> float:
+        """Advance by ``dt_s`` at the tilt (φ, θ) changing at θ̇; returns δ̇ (rad/s)."""
+        r_tilt = -pitch_rate_rad_s * math.sin(roll_rad)
+        r_cmd = YAW_TILT_DELIVERED * r_tilt - YAW_TILT_RESTORE_PER_S * self.error_rad
+        self.yaw_axis_rate_rad_s += (r_cmd - self.yaw_axis_rate_rad_s) * min(1.0, dt_s / YAW_AXIS_LAG_S)
+        error_rate = (self.yaw_axis_rate_rad_s - r_tilt) * math.cos(roll_rad) / max(math.cos(pitch_rad), 0.1)
+        self.error_rad += error_rate * dt_s
+        return error_rate
+
+
 @dataclass
 class SimCopter:
     """One simulated ArduCopter (see module docstring). Construct with the geodetic origin (the start point)."""
@@ -484,8 +519,7 @@ class SimCopter:
         self.body_rates_rad_s = (0.0, 0.0, 0.0)
         """Body-frame angular rates (p, q, r), as ATTITUDE's rollspeed, pitchspeed, yawspeed."""
         self._yaw_target_rad = self.yaw_rad  # the attitude target's heading (ATC_INPUT_TC lag)
-        self._yaw_tilt_error_rad = 0.0  # δ: the heading's departure from it after tilt changes
-        self._yaw_axis_rate_rad_s = 0.0  # r_yaw: the part of the body yaw rate the yaw axis delivers for δ
+        self._tilt_yaw = TiltYawDisturbance()  # the heading's departure from it after tilt changes
         self._last_tilt_rad = (0.0, 0.0)
         self.armed = False
         self.landed = True
@@ -905,7 +939,7 @@ class SimCopter:
         self.yaw_rate_rad_s = 0.0
         self.body_rates_rad_s = (0.0, 0.0, 0.0)
         self._yaw_target_rad = self.yaw_rad
-        self._yaw_tilt_error_rad = self._yaw_axis_rate_rad_s = 0.0
+        self._tilt_yaw.reset()
         self._update_battery(dt_s, flying=False)
 
     def _update_noise(self, dt_s: float) -> None:
@@ -1413,14 +1447,10 @@ class SimCopter:
         self._last_tilt_rad = (roll, pitch)
         error_rate = 0.0
         if int(params["SIM_YAW_TILT"]):
-            r_tilt = -pitch_rate * math.sin(roll)
-            r_cmd = r_tilt - YAW_TILT_RESTORE_PER_S * self._yaw_tilt_error_rad
-            self._yaw_axis_rate_rad_s += (r_cmd - self._yaw_axis_rate_rad_s) * min(1.0, dt_s / YAW_AXIS_LAG_S)
-            error_rate = (self._yaw_axis_rate_rad_s - r_tilt) * math.cos(roll) / max(math.cos(pitch), 0.1)
-            self._yaw_tilt_error_rad += error_rate * dt_s
+            error_rate = self._tilt_yaw.step(dt_s, roll, pitch, pitch_rate)
         else:
-            self._yaw_tilt_error_rad = self._yaw_axis_rate_rad_s = 0.0
-        self.yaw_rad = wrap_pi(self._yaw_target_rad + self._yaw_tilt_error_rad)
+            self._tilt_yaw.reset()
+        self.yaw_rad = wrap_pi(self._yaw_target_rad + self._tilt_yaw.error_rad)
         self.yaw_rate_rad_s = delta / dt_s + error_rate
         self.body_rates_rad_s = body_rates_rad_s(roll, pitch, roll_rate, pitch_rate, self.yaw_rate_rad_s)
 
@@ -1498,6 +1528,7 @@ class SimCopter:
 
 __all__: list[Any] = [
     "DEFAULT_PARAMS",
+    "IDEAL_ATTITUDE",
     "CopterError",
     "CopterEvent",
     "CopterMode",
@@ -1508,6 +1539,7 @@ __all__: list[Any] = [
     "ParamType",
     "SimCopter",
     "StatusText",
+    "TiltYawDisturbance",
     "Truth",
     "sqrt_controller",
     "wrap_pi",

@@ -4,11 +4,21 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarm_follow.geo import euler_yaw_rate_rad_s
-from swarm_follow.sim.copter import CopterError, CopterMode, MissionItem, SimCopter, StatusText
+from swarm_follow.sim.copter import (
+    CopterError,
+    CopterMode,
+    MissionItem,
+    SimCopter,
+    StatusText,
+    TiltYawDisturbance,
+)
+from swarm_follow.sitl.characterize import attitude_rows_from_tlog
 
 DT = 0.02
 V_YAW = 0x09C7  # velocity + yaw
@@ -160,19 +170,48 @@ def test_attitude_rates_are_body_rates_and_yawspeed_is_not_the_heading_rate() ->
     assert c.attitude_rates_rad_s() == (0.0, 0.0, c.yaw_rate_rad_s)
 
 
+SITL_CORNER = Path(__file__).parents[1] / "fixtures" / "corner_sitl.tlog"
+
+
+def _sitl_corner() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """SITL V4.7.0-dev's zigzag corner (``characterize --corner``): t_s from the first sample, roll, pitch,
+    and the heading's change (rad)."""
+    rows = attitude_rows_from_tlog(SITL_CORNER)
+    t_s = rows[:, 0] - rows[0, 0]
+    heading = np.unwrap(rows[:, 3])
+    return t_s, rows[:, 1], rows[:, 2], heading - heading[0]
+
+
+def test_tilt_yaw_model_fed_sitls_tilt_follows_sitls_heading() -> None:
+    t_s, roll, pitch, heading = _sitl_corner()
+    dt_s = 0.01
+    grid = np.arange(0.0, t_s[-1], dt_s)
+    roll_g, pitch_g = np.interp(grid, t_s, roll), np.interp(grid, t_s, pitch)
+    pitch_rate = np.gradient(pitch_g, grid)
+    model = TiltYawDisturbance()
+    predicted = []
+    for phi, theta, theta_rate in zip(roll_g, pitch_g, pitch_rate, strict=True):
+        model.step(dt_s, float(phi), float(theta), float(theta_rate))
+        predicted.append(model.error_rad)
+    sitl = np.interp(grid, t_s, heading)
+    assert np.degrees(np.ptp(sitl)) > 2.0  # SITL's heading did move, by 2.5°
+    assert np.degrees(np.sqrt(np.mean((np.array(predicted) - sitl) ** 2))) < 0.1
+
+
 def test_heading_wobbles_at_a_corner_as_on_sitl_unless_switched_off() -> None:
-    """SITL V4.7.0-dev at a zigzag corner, constant yaw command: the heading rose at up to 0.056–0.065 rad/s
-    for about half a second, 1.7° in all, and wobbled ±1–2° (never faster than ~0.065 rad/s) before
-    settling."""
+    """The whole simulated corner (its own tilt, from its own dynamics) against SITL's recording."""
+    t_sitl, _roll, _pitch, heading_sitl = _sitl_corner()
     rows = fly_zigzag_corner(flying())
-    yaw_deg = [math.degrees(math.remainder(r[3], 2 * math.pi)) for r in rows]
-    rate = [r[4] for r in rows]
-    assert 1.0 < max(yaw_deg) < 2.0 and -2.0 < min(yaw_deg) < -0.5
-    assert max(rate) > 0.05 and max(abs(x) for x in rate) < 0.07  # SITL: up to 0.059–0.065 rad/s
-    t_peak = rows[rate.index(max(rate))][0]
-    fast = [r[0] for r in rows if r[4] > 0.03 and abs(r[0] - t_peak) < 1.0]
-    assert 0.25 < fast[-1] - fast[0] < 0.8  # about half a second
-    assert all(abs(y) < 0.3 for y, r in zip(yaw_deg, rows, strict=True) if r[0] > 24.0)  # restored
+    t_s = np.array([r[0] for r in rows]) - 15.0 + 1.0  # SITL's recording starts 1 s before the blend
+    heading = np.unwrap([r[3] for r in rows])
+    rate = np.array([r[4] for r in rows])
+    rate_sitl = np.gradient(heading_sitl, t_sitl)
+    assert np.degrees(heading.max()) == pytest.approx(np.degrees(heading_sitl.max()), rel=0.2)  # 2.5°
+    assert rate.max() == pytest.approx(rate_sitl.max(), rel=0.2)  # 0.064 rad/s
+    after = (t_s > 5.0) & (t_s < 10.0)  # held on after the corner: 1.6–1.7° on SITL
+    assert np.degrees(heading[after]).mean() == pytest.approx(
+        np.degrees(np.interp(t_s[after], t_sitl, heading_sitl)).mean(), abs=0.4
+    )
     ideal = fly_zigzag_corner(flying(param_overrides={"SIM_YAW_TILT": 0}))
     assert all(r[3] == 0.0 and r[4] == 0.0 for r in ideal)
 
