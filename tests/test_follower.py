@@ -14,6 +14,7 @@ import pytest
 
 from swarm_follow import transport, wire
 from swarm_follow.runner import RunSettings, VirtualResult, fly_virtual
+from swarm_follow.sim.copter import IDEAL_ATTITUDE
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +29,11 @@ def short_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _fly(mission: Path, **kwargs: Any) -> VirtualResult:
+    """A flight with the ideal attitude (the error bounds here test packet handling, not the heading's
+    wobble at corners) unless ``sim_params`` says otherwise."""
     during = kwargs.pop("during", None)
     bus = kwargs.pop("bus", None)
+    kwargs.setdefault("sim_params", dict(IDEAL_ATTITUDE))
     settings = RunSettings(followers=1, mission=str(mission), **kwargs)
     return fly_virtual(settings, during=during, bus=bus, max_sim_time_s=400.0)
 
@@ -252,14 +256,14 @@ def test_master_publishes_the_heading_rate_not_yawspeed(short_mission: Path) -> 
     """The master's heading wobbles at the corner (the simulator's tilt–yaw disturbance, as on SITL) while
     its tilt changes: what it logs and broadcasts as its heading rate is the heading's derivative (its
     ATTITUDE.yawspeed differs by up to ~0.1 rad/s there); with the effects off the heading holds still."""
-    result = _fly(short_mission)
+    result = _fly(short_mission, sim_params={})  # the default: SITL's attitude effects on
     heading_deg, logged, derivative = _corner_rates(result.master)
     assert np.ptp(heading_deg) > 0.8  # it did wobble
     assert np.max(np.abs(derivative)) > 0.04
     assert np.max(np.abs(logged - derivative)) < 0.02
     believed = result.followers["2"]["master_heading_rate_rad_s"].to_numpy(float)
     assert np.nanmax(np.abs(believed)) > 0.03  # the follower heard the rate (its estimator's view of it)
-    ideal = _fly(short_mission, sim_params={"SIM_YAW_TILT": 0, "SIM_BODY_RATES": 0})
+    ideal = _fly(short_mission, sim_params=dict(IDEAL_ATTITUDE))
     heading_deg, logged, _ = _corner_rates(ideal.master)
     assert np.ptp(heading_deg) == 0.0 and np.all(logged == 0.0)
 

@@ -46,8 +46,10 @@ class Swarm:
         return proc
 
     def start_sim(self) -> None:
+        # the ideal attitude (no heading wobble at corners): the bounds here are about faults, not the wobble
         sim = self._spawn("sim", "sim", "--vehicles", "3", "--ground-spacing", "10", "--base-port",
-                          str(self.base_port), "--speedup", str(SPEEDUP), "--ready-delay", "1")  # fmt: skip
+                          str(self.base_port), "--speedup", str(SPEEDUP), "--ready-delay", "1",
+                          "--param", "SIM_YAW_TILT=0", "--param", "SIM_BODY_RATES=0")  # fmt: skip
         deadline = time.monotonic() + 30
         while (self.tmp_path / "sim.log").read_text().count("tcp:") < 3:
             assert sim.poll() is None and time.monotonic() < deadline, (self.tmp_path / "sim.log").read_text()
