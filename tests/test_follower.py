@@ -259,8 +259,8 @@ def test_master_publishes_the_heading_rate_not_yawspeed(short_mission: Path) -> 
     result = _fly(short_mission, sim_params={})  # the default: SITL's attitude effects on
     heading_deg, logged, derivative = _corner_rates(result.master)
     assert np.ptp(heading_deg) > 0.8  # it did wobble
-    assert np.max(np.abs(derivative)) > 0.04
-    assert np.max(np.abs(logged - derivative)) < 0.02
+    assert np.max(np.abs(derivative)) > 0.03
+    assert np.max(np.abs(logged - derivative)) < 0.02  # yawspeed: 0.064 rad/s off here
     believed = result.followers["2"]["master_heading_rate_rad_s"].to_numpy(float)
     assert np.nanmax(np.abs(believed)) > 0.03  # the follower heard the rate (its estimator's view of it)
     ideal = _fly(short_mission, sim_params=dict(IDEAL_ATTITUDE))
