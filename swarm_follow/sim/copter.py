@@ -63,9 +63,9 @@ Two layers, as in ArduCopter:
        δ' = (r_yaw − r_tilt)·cosφ/cosθ,    ψ = ψ_attitude target + δ
 
    At a zigzag corner on SITL V4.7.0-dev (``tests/fixtures/corner_sitl.tlog``: roll 10°, pitch −9° → +20°
-   → +10°, constant yaw command) the heading rose 1.7° at up to 0.064 rad/s while the pitch swung, crept on
+   → +10°, constant yaw command) the heading rose 1.6° at up to 0.064 rad/s while the pitch swung, crept on
    to 2.5° while it kept rising, fell back to 1.7° with it, and was still 1.6° five seconds later. Fed that
-   flight's roll and pitch, the model follows its heading within 0.05° RMS (``tests/sim/test_sim_dynamics.py``).
+   flight's roll and pitch, the model follows its heading within 0.04° RMS (``tests/sim/test_sim_dynamics.py``).
    So the heading at a constant yaw command is a function of the path the tilt has taken: a zigzag's next
    corner, whose pitch swings back, takes it back. ``SIM_YAW_TILT 0`` holds the heading exactly on its
    target (δ = 0).
@@ -115,7 +115,7 @@ FENCE_ACTION         1            on breach: 1 RTL, 2 LAND (0 report only)
 FENCE_ALT_MAX        100 m,       FENCE_RADIUS 300 m, FENCE_MARGIN 2 m
 SIM_SPEEDUP          1            (reported only) speed-up of the simulator
 SIM_BODY_RATES       1            simulator only: 1 ATTITUDE carries body rates p, q, r; 0 sends 0, 0, ψ̇
-SIM_YAW_TILT         1            simulator only: 1 tilt changes disturb the heading (yaw axis lag); 0 off
+SIM_YAW_TILT         1            simulator only: 1 tilt changes turn the heading (as SITL's, "Yaw"); 0 off
 FOLL_*               AP_Follow's  FOLLOW (mode 23): ENABLE, SYSID, OFS_*, YAW_BEHAVE, DIST_MAX...; see
                                   :mod:`swarm_follow.sim.follow` (hidden from the list while FOLL_ENABLE 0)
 ===================  ===========  =======================================================================

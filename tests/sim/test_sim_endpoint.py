@@ -287,7 +287,11 @@ def test_guided_targets_global_and_local_frames() -> None:
             )
             await asyncio.sleep(0.25)
         t = world.truth(0)
-        assert t.vel_e_m_s == pytest.approx(2.0, abs=0.1) and abs(t.vel_n_m_s) < 0.1
+        # body frame: 2 m/s along the copter's own heading, which is π/2 give or take what the tilt changes
+        # of the flight so far have turned it by (SIM_YAW_TILT: a few degrees, as on SITL)
+        assert abs(math.remainder(t.yaw_rad - math.pi / 2, 2 * math.pi)) < math.radians(5)
+        assert math.hypot(t.vel_n_m_s, t.vel_e_m_s) == pytest.approx(2.0, abs=0.1)
+        assert math.atan2(t.vel_e_m_s, t.vel_n_m_s) == pytest.approx(t.yaw_rad, abs=0.03)
 
     fly(scenario)
 
