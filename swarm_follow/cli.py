@@ -79,6 +79,13 @@ LawParams = Annotated[
 EstimatorParams = Annotated[
     list[str] | None, typer.Option(help="An estimator parameter NAME=VALUE (repeatable).")
 ]
+SimParams = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="An embedded-simulator parameter NAME=VALUE for every vehicle (repeatable; e.g. SIM_YAW_TILT=0 "
+        "and SIM_BODY_RATES=0 for an ideal attitude)."
+    ),
+]
 
 
 class CliError(Exception):
@@ -251,6 +258,7 @@ def run(
     formation_turn_rate: FormationTurnRate = None,
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
+    sim_param: SimParams = None,
 ) -> None:
     """Fly the whole swarm: simulator, one process per drone, follow the mission, land, summarise."""
     from swarm_follow import runner
@@ -303,6 +311,7 @@ def run(
         landing_spacing_m=landing_spacing,
         formation_heading=formation_heading,
         formation_turn_rate_deg_s=formation_turn_rate,
+        sim_params=_params("--sim-param", sim_param),
     )
     try:
         settings.validate()
@@ -531,6 +540,7 @@ def sim(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     wind: Annotated[str, typer.Option(help="Steady wind N,E,D in m/s (e.g. 3,0,0).")] = "",
     gps_noise: Annotated[float, typer.Option(help="GPS position noise, m (1σ).")] = 0.0,
+    param: SimParams = None,
 ) -> None:
     """Run the embedded ArduCopter-like simulator: vehicle i on TCP 5760+10·i, like SITL, until Ctrl-C."""
     from swarm_follow.sim.command import run_sim
@@ -548,6 +558,7 @@ def sim(
         spacing_m=ground_spacing,
         wind=wind,
         gps_noise_m=gps_noise,
+        params=_params("--param", param),
     )
     raise typer.Exit(code)
 

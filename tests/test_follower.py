@@ -14,6 +14,7 @@ import pytest
 
 from swarm_follow import transport, wire
 from swarm_follow.runner import RunSettings, VirtualResult, fly_virtual
+from swarm_follow.sim.copter import IDEAL_ATTITUDE
 
 
 @pytest.fixture(scope="module")
@@ -28,8 +29,11 @@ def short_mission(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _fly(mission: Path, **kwargs: Any) -> VirtualResult:
+    """A flight with the ideal attitude (the error bounds here test packet handling, not the heading's
+    wobble at corners) unless ``sim_params`` says otherwise."""
     during = kwargs.pop("during", None)
     bus = kwargs.pop("bus", None)
+    kwargs.setdefault("sim_params", dict(IDEAL_ATTITUDE))
     settings = RunSettings(followers=1, mission=str(mission), **kwargs)
     return fly_virtual(settings, during=during, bus=bus, max_sim_time_s=400.0)
 
@@ -270,3 +274,39 @@ def test_a_second_vehicle_with_the_masters_sysid_locks_nobody_out_and_is_reporte
     assert result.summary["2"]["sysid_collisions"] == 1
     assert result.summary["2"]["rms_error_m"] < 1.0  # it kept following the real master
     assert _phases(result.followers["2"])[-4:] == ["following", "to_landing_slot", "landing", "landed"]
+
+
+def _corner_rates(master: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(heading_deg, logged heading rate, the heading's central difference) around the mission's corner."""
+    m = master[master["phase"] == "mission"].drop_duplicates("time_boot_ms")
+    t_s = m["time_boot_ms"].to_numpy(float) / 1000.0
+    heading = np.unwrap(m["heading_rad"].to_numpy(float))
+    derivative = (heading[2:] - heading[:-2]) / (t_s[2:] - t_s[:-2])
+    logged = m["heading_rate_rad_s"].to_numpy(float)[1:-1]
+    return np.degrees(heading - heading[0]), logged, derivative
+
+
+def test_master_publishes_the_heading_rate_not_yawspeed(short_mission: Path) -> None:
+    """The master's heading wobbles at the corner (the simulator's tilt–yaw disturbance, as on SITL) while
+    its tilt changes: what it logs and broadcasts as its heading rate is the heading's derivative (its
+    ATTITUDE.yawspeed differs by up to ~0.1 rad/s there); with the effects off the heading holds still."""
+    result = _fly(short_mission, sim_params={})  # the default: SITL's attitude effects on
+    heading_deg, logged, derivative = _corner_rates(result.master)
+    assert np.ptp(heading_deg) > 0.8  # it did wobble
+    assert np.max(np.abs(derivative)) > 0.03
+    assert np.max(np.abs(logged - derivative)) < 0.02  # yawspeed: 0.064 rad/s off here
+    believed = result.followers["2"]["master_heading_rate_rad_s"].to_numpy(float)
+    assert np.nanmax(np.abs(believed)) > 0.03  # the follower heard the rate (its estimator's view of it)
+    ideal = _fly(short_mission, sim_params=dict(IDEAL_ATTITUDE))
+    heading_deg, logged, _ = _corner_rates(ideal.master)
+    assert np.ptp(heading_deg) == 0.0 and np.all(logged == 0.0)
+
+
+def test_simulator_parameters_are_checked() -> None:
+    with pytest.raises(ValueError, match="unknown simulator parameter 'SIM_NOPE'"):
+        RunSettings(sim_params={"SIM_NOPE": 1}).validate()
+    with pytest.raises(ValueError, match="embedded backend only"):
+        RunSettings(backend="ardupilot", sim_params={"SIM_YAW_TILT": 0}).validate()
+    with pytest.raises(ValueError, match="unknown simulator parameter"):
+        RunSettings(sim_params={"sim_yaw_tilt": 0}).validate()  # names as ArduPilot spells them
+    RunSettings(sim_params={"SIM_YAW_TILT": 0, "WPNAV_ACCEL": 300.0}).validate()

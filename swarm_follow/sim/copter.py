@@ -51,7 +51,30 @@ Two layers, as in ArduCopter:
    4 m/s 0.79/0.47 s (SITL 0.79/0.48 s), 8 m/s 1.53/0.65 s (SITL 1.48/0.72 s); stopped below 0.2 m/s
    4.0/5.3 s after the last 1/4 m/s command (SITL 3.95/5.4 s). Per-axis body-frame drag (SITL squares each
    body axis) is taken isotropic here.
-3. **Yaw**: the yaw target is slewed at ≤ ATC_SLEW_YAW, the vehicle follows it with the lag ATC_INPUT_TC.
+3. **Yaw**: the yaw target is slewed at ≤ ATC_SLEW_YAW, the attitude target follows it with the lag
+   ATC_INPUT_TC. The heading itself departs from the attitude target when the tilt changes (``SIM_YAW_TILT``),
+   as SITL's does: keeping a constant heading while the pitch changes at θ̇ with the copter rolled by φ takes
+   the body yaw rate ``r_tilt = −θ̇ sinφ`` (the kinematic relation below). The yaw axis delivers only the
+   fraction :data:`YAW_TILT_DELIVERED` of it, with the lag :data:`YAW_AXIS_LAG_S`, and pulls the heading error
+   δ back only very slowly (:data:`YAW_TILT_RESTORE_PER_S`). This is an effective model fitted to SITL's
+   heading, not ArduCopter's yaw controller::
+
+       r_cmd = YAW_TILT_DELIVERED·r_tilt − YAW_TILT_RESTORE_PER_S·δ,   r_yaw' = (r_cmd − r_yaw)/YAW_AXIS_LAG_S,
+       δ' = (r_yaw − r_tilt)·cosφ/cosθ,    ψ = ψ_attitude target + δ
+
+   At a zigzag corner on SITL V4.7.0-dev (``tests/fixtures/corner_sitl.tlog``: roll 10°, pitch −9° → +20°
+   → +10°, constant yaw command) the heading rose 1.6° at up to 0.064 rad/s while the pitch swung, crept on
+   to 2.5° while it kept rising, fell back to 1.7° with it, and was still 1.6° five seconds later. Fed that
+   flight's roll and pitch, the model follows its heading within 0.04° RMS (``tests/sim/test_sim_dynamics.py``).
+   So the heading at a constant yaw command is a function of the path the tilt has taken: a zigzag's next
+   corner, whose pitch swings back, takes it back. ``SIM_YAW_TILT 0`` holds the heading exactly on its
+   target (δ = 0).
+4. **Attitude rates**: ATTITUDE's rollspeed, pitchspeed, yawspeed are the body-frame rates (p, q, r), as a
+   real flight controller sends them, from the Euler angles and their rates (``swarm_follow.geo``'s
+   :func:`~swarm_follow.geo.body_rates_rad_s`: ``p = φ̇ − ψ̇ sinθ``, ``q = θ̇ cosφ + ψ̇ sinφ cosθ``,
+   ``r = −θ̇ sinφ + ψ̇ cosφ cosθ``); φ̇ and θ̇ are the per-step differences of the tilt. So ``yawspeed`` is not
+   the heading rate whenever the copter is tilted and its tilt changes. ``SIM_BODY_RATES 0`` sends the old
+   idealisation (0, 0, ψ̇).
 
 Parameters (ArduCopter names, defaults as in Copter 4.x; units as ArduPilot stores them)
 ---------------------------------------------------------------------------------------
@@ -91,6 +114,8 @@ FENCE_TYPE           7            bit 0 altitude, bit 1 circle
 FENCE_ACTION         1            on breach: 1 RTL, 2 LAND (0 report only)
 FENCE_ALT_MAX        100 m,       FENCE_RADIUS 300 m, FENCE_MARGIN 2 m
 SIM_SPEEDUP          1            (reported only) speed-up of the simulator
+SIM_BODY_RATES       1            simulator only: 1 ATTITUDE carries body rates p, q, r; 0 sends 0, 0, ψ̇
+SIM_YAW_TILT         1            simulator only: 1 tilt changes turn the heading (as SITL's, "Yaw"); 0 off
 FOLL_*               AP_Follow's  FOLLOW (mode 23): ENABLE, SYSID, OFS_*, YAW_BEHAVE, DIST_MAX...; see
                                   :mod:`swarm_follow.sim.follow` (hidden from the list while FOLL_ENABLE 0)
 ===================  ===========  =======================================================================
@@ -117,7 +142,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.geo import LocalFrame
+from swarm_follow.geo import LocalFrame, body_rates_rad_s
 from swarm_follow.shaping import sqrt_controller
 from swarm_follow.shaping import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim import follow as ap_follow
@@ -144,6 +169,20 @@ _LAND_DETECT_S = 2.4
 of throttle at its lower limit, which it reaches only after the vertical controller has wound down on the
 ground. Fitted: in LAND from 20 m, SITL V4.7.0-dev's HEARTBEAT showed it disarmed 3.3 s after its altitude
 read < 0.2 m, the simulator 2.9–3.9 s with this value (heartbeats come at 1 Hz; 1.0 s gave 2.0 s)."""
+YAW_TILT_DELIVERED = 0.48
+"""Fraction of the body yaw rate a tilt change asks for that the yaw axis delivers (``SIM_YAW_TILT``, module
+docstring, "Yaw"). With :data:`YAW_AXIS_LAG_S` and :data:`YAW_TILT_RESTORE_PER_S`, least-squares fitted to
+SITL V4.7.0-dev's heading over a zigzag corner (``tests/fixtures/corner_sitl.tlog``): 0.040° RMS. An earlier
+guess from summary figures alone (all of it delivered, 0.5 s lag, pulled back at 1.5 1/s) made the heading
+swing back within 2 s, where SITL's stays: 1.66° RMS off that recording."""
+YAW_AXIS_LAG_S = 0.1
+"""Time constant (s) with which the yaw axis delivers its share of the tilt's body yaw rate."""
+YAW_TILT_RESTORE_PER_S = 0.01
+"""Rate (1/s) at which the heading error of a tilt change is pulled back: next to none within a flight's
+corner (SITL's stays for seconds), but it keeps the heading from drifting without bound over many loops."""
+IDEAL_ATTITUDE: dict[str, float] = {"SIM_BODY_RATES": 0.0, "SIM_YAW_TILT": 0.0}
+"""Simulator parameters that turn off the attitude effects SITL shows (body rates in ATTITUDE, the heading's
+wobble when the tilt changes): for flights that test something else against bounds set without them."""
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
 
 
@@ -259,7 +298,9 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "RTL_ALT": (1500, ParamType.INT16),
     "RTL_LOIT_TIME": (5000, ParamType.INT32),
     "RTL_SPEED": (0, ParamType.INT16),
+    "SIM_BODY_RATES": (1, ParamType.INT8),
     "SIM_SPEEDUP": (1, ParamType.REAL32),
+    "SIM_YAW_TILT": (1, ParamType.INT8),
     "WPNAV_ACCEL": (250, ParamType.REAL32),
     "WPNAV_ACCEL_Z": (100, ParamType.REAL32),
     "WPNAV_JERK": (1, ParamType.REAL32),
@@ -410,6 +451,30 @@ class Truth:
     landed: bool
 
 
+class TiltYawDisturbance:
+    """The heading's departure δ from the attitude target when the tilt changes (module docstring, "Yaw"):
+    the yaw axis delivers :data:`YAW_TILT_DELIVERED` of the body yaw rate ``−θ̇ sinφ`` that would hold the
+    heading, with the lag :data:`YAW_AXIS_LAG_S`, and pulls δ back at :data:`YAW_TILT_RESTORE_PER_S`."""
+
+    def __init__(self) -> None:
+        self.error_rad = 0.0
+        """δ (rad, clockwise)."""
+        self.yaw_axis_rate_rad_s = 0.0
+        """The body yaw rate the yaw axis delivers for the tilt change."""
+
+    def reset(self) -> None:
+        self.error_rad = self.yaw_axis_rate_rad_s = 0.0
+
+    def step(self, dt_s: float, roll_rad: float, pitch_rad: float, pitch_rate_rad_s: float) -> float:
+        """Advance by ``dt_s`` at the tilt (φ, θ) changing at θ̇; returns δ̇ (rad/s)."""
+        r_tilt = -pitch_rate_rad_s * math.sin(roll_rad)
+        r_cmd = YAW_TILT_DELIVERED * r_tilt - YAW_TILT_RESTORE_PER_S * self.error_rad
+        self.yaw_axis_rate_rad_s += (r_cmd - self.yaw_axis_rate_rad_s) * min(1.0, dt_s / YAW_AXIS_LAG_S)
+        error_rate = (self.yaw_axis_rate_rad_s - r_tilt) * math.cos(roll_rad) / max(math.cos(pitch_rad), 0.1)
+        self.error_rad += error_rate * dt_s
+        return error_rate
+
+
 @dataclass
 class SimCopter:
     """One simulated ArduCopter (see module docstring). Construct with the geodetic origin (the start point)."""
@@ -448,8 +513,14 @@ class SimCopter:
         self.acc_thrust = [0.0, 0.0, 0.0]  # acceleration from thrust tilt (excl. gravity, drag)
         self.yaw_rad = math.radians(self.heading_deg)
         self.yaw_rate_rad_s = 0.0
+        """The heading's rate ψ̇ (rad/s, clockwise)."""
         self.roll_rad = 0.0
         self.pitch_rad = 0.0
+        self.body_rates_rad_s = (0.0, 0.0, 0.0)
+        """Body-frame angular rates (p, q, r), as ATTITUDE's rollspeed, pitchspeed, yawspeed."""
+        self._yaw_target_rad = self.yaw_rad  # the attitude target's heading (ATC_INPUT_TC lag)
+        self._tilt_yaw = TiltYawDisturbance()  # the heading's departure from it after tilt changes
+        self._last_tilt_rad = (0.0, 0.0)
         self.armed = False
         self.landed = True
         self.mode = CopterMode.STABILIZE
@@ -866,7 +937,11 @@ class SimCopter:
             self.landed = True
         self.acc_thrust = [0.0, 0.0, 0.0]
         self.roll_rad = self.pitch_rad = 0.0
+        self._last_tilt_rad = (0.0, 0.0)
         self.yaw_rate_rad_s = 0.0
+        self.body_rates_rad_s = (0.0, 0.0, 0.0)
+        self._yaw_target_rad = self.yaw_rad
+        self._tilt_yaw.reset()
         self._update_battery(dt_s, flying=False)
 
     def _update_noise(self, dt_s: float) -> None:
@@ -1371,9 +1446,29 @@ class SimCopter:
             err = wrap_pi(y.target_rad - self._yaw_cmd_rad)
             self._yaw_cmd_rad = wrap_pi(self._yaw_cmd_rad + max(-slew * dt_s, min(slew * dt_s, err)))
         tau = max(params["ATC_INPUT_TC"], 0.01)
-        delta = wrap_pi(self._yaw_cmd_rad - self.yaw_rad) * min(1.0, dt_s / tau)
-        self.yaw_rad = wrap_pi(self.yaw_rad + delta)
-        self.yaw_rate_rad_s = delta / dt_s
+        delta = wrap_pi(self._yaw_cmd_rad - self._yaw_target_rad) * min(1.0, dt_s / tau)
+        self._yaw_target_rad = wrap_pi(self._yaw_target_rad + delta)
+        # the tilt's rates, and the heading's departure from its target that they cause (module docstring)
+        roll, pitch = self.roll_rad, self.pitch_rad
+        roll_rate = (roll - self._last_tilt_rad[0]) / dt_s
+        pitch_rate = (pitch - self._last_tilt_rad[1]) / dt_s
+        self._last_tilt_rad = (roll, pitch)
+        error_rate = 0.0
+        if int(params["SIM_YAW_TILT"]):
+            error_rate = self._tilt_yaw.step(dt_s, roll, pitch, pitch_rate)
+        else:
+            self._tilt_yaw.reset()
+        self.yaw_rad = wrap_pi(self._yaw_target_rad + self._tilt_yaw.error_rad)
+        self.yaw_rate_rad_s = delta / dt_s + error_rate
+        self.body_rates_rad_s = body_rates_rad_s(roll, pitch, roll_rate, pitch_rate, self.yaw_rate_rad_s)
+
+    def attitude_rates_rad_s(self) -> tuple[float, float, float]:
+        """ATTITUDE's (rollspeed, pitchspeed, yawspeed): the body rates (p, q, r), or (0, 0, ψ̇) with
+        ``SIM_BODY_RATES 0`` (the simulator's old idealisation, which a heading-rate reader cannot tell
+        from ψ̇)."""
+        if int(self.params["SIM_BODY_RATES"]):
+            return self.body_rates_rad_s
+        return (0.0, 0.0, self.yaw_rate_rad_s)
 
     def _update_ground(self, dt_s: float) -> None:
         if self.pos[2] >= 0.0:
@@ -1441,6 +1536,7 @@ class SimCopter:
 
 __all__: list[Any] = [
     "DEFAULT_PARAMS",
+    "IDEAL_ATTITUDE",
     "CopterError",
     "CopterEvent",
     "CopterMode",
@@ -1451,6 +1547,7 @@ __all__: list[Any] = [
     "ParamType",
     "SimCopter",
     "StatusText",
+    "TiltYawDisturbance",
     "Truth",
     "sqrt_controller",
     "wrap_pi",

@@ -4,10 +4,21 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from swarm_follow.sim.copter import CopterError, CopterMode, MissionItem, SimCopter, StatusText
+from swarm_follow.geo import euler_yaw_rate_rad_s
+from swarm_follow.sim.copter import (
+    CopterError,
+    CopterMode,
+    MissionItem,
+    SimCopter,
+    StatusText,
+    TiltYawDisturbance,
+)
+from swarm_follow.sitl.characterize import attitude_rows_from_tlog
 
 DT = 0.02
 V_YAW = 0x09C7  # velocity + yaw
@@ -123,6 +134,86 @@ def test_yaw_angle_rate_and_default_when_both_ignored() -> None:
     vel(c, 3.0, 0.0, mask=V_ONLY)
     run(c, 3.0)
     assert math.degrees(c.yaw_rad) == pytest.approx(-135.0, abs=2.0)  # 0: hold heading
+
+
+def fly_zigzag_corner(c: SimCopter) -> list[tuple[float, float, float, float, float, float, float]]:
+    """The zigzag mission's corner with a constant yaw command: 6 m/s on track 45°, a 1 s blend to 135°.
+    Per step: (t_s, roll_rad, pitch_rad, yaw_rad, yaw_rate_rad_s, q_rad_s, r_rad_s) from 1 s before it."""
+    rows = []
+    speed = 6.0 / math.sqrt(2.0)
+    for k in range(round(26.0 / DT)):
+        t_s = k * DT
+        blend = min(max(t_s - 15.0, 0.0), 1.0)
+        if k % 5 == 0:  # 10 Hz, as the master's pilot sends it
+            vel(c, speed * (1.0 - 2.0 * blend), speed, yaw=0.0)
+        c.step(DT)
+        if t_s >= 14.0:
+            _p, q, r = c.attitude_rates_rad_s()
+            rows.append((t_s, c.roll_rad, c.pitch_rad, c.yaw_rad, c.yaw_rate_rad_s, q, r))
+    return rows
+
+
+def test_attitude_rates_are_body_rates_and_yawspeed_is_not_the_heading_rate() -> None:
+    rows = fly_zigzag_corner(flying())
+    assert max(math.degrees(r[1]) for r in rows) > 8.0  # rolled against the drag of the eastward 4.2 m/s
+    assert max(math.degrees(r[2]) for r in rows) - min(math.degrees(r[2]) for r in rows) > 15.0
+    # the heading's finite difference against what ATTITUDE says
+    fd_err, r_err = [], []
+    for a, b in itertools.pairwise(rows):
+        fd = math.remainder(b[3] - a[3], 2 * math.pi) / DT
+        fd_err.append(abs(euler_yaw_rate_rad_s(b[1], b[2], b[5], b[6]) - fd))
+        r_err.append(abs(b[6] - fd))
+    assert max(fd_err) < 1e-3  # the Euler rate from (φ, θ, q, r) is the heading's rate
+    assert max(r_err) > 0.08  # yawspeed (r) is not: SITL's corner showed up to 0.11 rad/s
+    c = flying(param_overrides={"SIM_BODY_RATES": 0})
+    fly_zigzag_corner(c)
+    assert c.attitude_rates_rad_s() == (0.0, 0.0, c.yaw_rate_rad_s)
+
+
+SITL_CORNER = Path(__file__).parents[1] / "fixtures" / "corner_sitl.tlog"
+
+
+def _sitl_corner() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """SITL V4.7.0-dev's zigzag corner (``characterize --corner``): t_s from the first sample, roll, pitch,
+    and the heading's change (rad)."""
+    rows = attitude_rows_from_tlog(SITL_CORNER)
+    t_s = rows[:, 0] - rows[0, 0]
+    heading = np.unwrap(rows[:, 3])
+    return t_s, rows[:, 1], rows[:, 2], heading - heading[0]
+
+
+def test_tilt_yaw_model_fed_sitls_tilt_follows_sitls_heading() -> None:
+    t_s, roll, pitch, heading = _sitl_corner()
+    dt_s = 0.01
+    grid = np.arange(0.0, t_s[-1], dt_s)
+    roll_g, pitch_g = np.interp(grid, t_s, roll), np.interp(grid, t_s, pitch)
+    pitch_rate = np.gradient(pitch_g, grid)
+    model = TiltYawDisturbance()
+    predicted = []
+    for phi, theta, theta_rate in zip(roll_g, pitch_g, pitch_rate, strict=True):
+        model.step(dt_s, float(phi), float(theta), float(theta_rate))
+        predicted.append(model.error_rad)
+    sitl = np.interp(grid, t_s, heading)
+    assert np.degrees(np.ptp(sitl)) > 2.0  # SITL's heading did move, by 2.5°
+    assert np.degrees(np.sqrt(np.mean((np.array(predicted) - sitl) ** 2))) < 0.1
+
+
+def test_heading_wobbles_at_a_corner_as_on_sitl_unless_switched_off() -> None:
+    """The whole simulated corner (its own tilt, from its own dynamics) against SITL's recording."""
+    t_sitl, _roll, _pitch, heading_sitl = _sitl_corner()
+    rows = fly_zigzag_corner(flying())
+    t_s = np.array([r[0] for r in rows]) - 15.0 + 1.0  # SITL's recording starts 1 s before the blend
+    heading = np.unwrap([r[3] for r in rows])
+    rate = np.array([r[4] for r in rows])
+    rate_sitl = np.gradient(heading_sitl, t_sitl)
+    assert np.degrees(heading.max()) == pytest.approx(np.degrees(heading_sitl.max()), rel=0.2)  # 2.5°
+    assert rate.max() == pytest.approx(rate_sitl.max(), rel=0.2)  # 0.064 rad/s
+    after = (t_s > 5.0) & (t_s < 10.0)  # held on after the corner: 1.6–1.7° on SITL
+    assert np.degrees(heading[after]).mean() == pytest.approx(
+        np.degrees(np.interp(t_s[after], t_sitl, heading_sitl)).mean(), abs=0.4
+    )
+    ideal = fly_zigzag_corner(flying(param_overrides={"SIM_YAW_TILT": 0}))
+    assert all(r[3] == 0.0 and r[4] == 0.0 for r in ideal)
 
 
 def test_non_finite_target_stops_and_outside_guided_is_ignored() -> None:
