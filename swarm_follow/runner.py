@@ -65,7 +65,7 @@ HOST_PAUSE_S = 0.3
 
 def master_timeout_default_s(period_s: float, speedup: float = 1.0) -> float:
     """Three broadcast periods, at least 0.5 s; under ``--speedup K`` at least ``0.3·K`` simulated seconds,
-    since a host pause of 0.3 s (CONTEXT §6: this machine pauses processes up to 120 ms, more under load) is
+    since a host pause of 0.3 s (this machine pauses processes up to 120 ms, more under load) is
     K times longer in simulated time and is not a lost master."""
     return max(default_master_timeout_s(period_s), HOST_PAUSE_S * speedup if speedup > 1 else 0.0)
 

@@ -197,7 +197,7 @@ def test_takeoff_and_velocity_command_move_the_truth() -> None:
             vehicle.send_velocity_ned(4.0, 0.0, 0.0, yaw_rad=math.pi / 2)
             await asyncio.sleep(0.1)
         end = world.truth(0)
-        # ArduPilot SITL measured 20.0 m for this (CONTEXT.md §3); the copter accelerates, so a bit less
+        # ArduPilot SITL measured 20.0 m for this (V4.7.0-dev); the copter accelerates, so a bit less
         # than 24 m.
         assert 16.0 <= end.north_m - start.north_m <= 24.0
         assert abs(end.east_m - start.east_m) < 0.5

@@ -229,7 +229,7 @@ async def brake_safely(vehicle: Any, timeout_s: float = 2.0) -> None:
 async def request_telemetry(vehicle: Any, fast_hz: float = TELEMETRY_RATE_HZ) -> None:
     """Ask for position and attitude at ``fast_hz`` and the rest at :data:`SLOW_TELEMETRY_RATE_HZ`.
 
-    ArduCopter streams nothing on a new link until asked (CONTEXT §3); per-message intervals
+    ArduCopter streams nothing on a new link until asked (its MAVn_* stream rates default to 0); per-message intervals
     (MAV_CMD_SET_MESSAGE_INTERVAL) override the stream groups that REQUEST_DATA_STREAM sets.
     """
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
