@@ -23,6 +23,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Coroutine
 from dataclasses import asdict, dataclass, field
@@ -515,7 +516,9 @@ async def fly_virtual_async(
             for task in tasks:
                 task.cancel()
 
-        if stop_on_sigint:
+        # Signal handlers exist only in the main thread (a notebook or a pool may fly in another one).
+        on_sigint = stop_on_sigint and threading.current_thread() is threading.main_thread()
+        if on_sigint:
             loop.add_signal_handler(signal.SIGINT, interrupt)
         try:
             async with asyncio.timeout(limit_s):
@@ -528,7 +531,7 @@ async def fly_virtual_async(
             if not interrupted:
                 raise
         finally:
-            if stop_on_sigint:
+            if on_sigint:
                 loop.remove_signal_handler(signal.SIGINT)
             sim_task.cancel()
             if side is not None:
