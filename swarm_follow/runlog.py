@@ -5,6 +5,7 @@ Layout of a run folder (``runs/<UTC timestamp>_<name>/`` or a directory the user
     master.csv              the master's own truth log (MASTER_COLUMNS), a row per new position fix
     follower_<id>.csv       one per follower (FOLLOWER_COLUMNS), a row per control tick
     thesis_<id>.csv         the thesis' semicolon-separated export per follower (write_thesis_csv)
+    truth.csv               the simulator's truth of every vehicle (TRUTH_COLUMNS), 10 Hz simulated, embedded backend
     summary.json            per-follower metrics (summarize_run) and the run's settings
     *.parquet               Parquet copies of the CSV logs, when pyarrow or fastparquet is installed
     *.log, *.tlog           process logs and telemetry logs (written by other modules)
@@ -23,7 +24,9 @@ Column names and units are defined once, here (:data:`FOLLOWER_COLUMNS`, :data:`
 :func:`summarize_run` takes the following phase from the master log (rows with ``phase == "mission"``),
 interpolates the master's truth at each follower row (:mod:`swarm_follow.metrics`) and reports per
 follower ``rms_error_m`` (3-D), ``rms_error_h_m`` (horizontal), p95 and max of both, the belief-based error
-of the thesis, and ``min_separation_m`` to any other vehicle during that phase.
+of the thesis, and ``min_separation_m`` to any other vehicle during that phase. A follower whose log stops
+more than :data:`TRUTH_GAP_S` before the phase ends (its node died) keeps a track in the separation: the
+run's truth record (``truth.csv``, written by the simulator, independent of the nodes) continues it.
 :func:`write_run_outputs` is the end-of-run step: ``summary.json``, the thesis CSVs, the Parquet copies.
 """
 
@@ -57,6 +60,9 @@ MISSION_PHASE = "mission"
 """The master's phase while it flies the mission: the metrics' following phase."""
 
 MASTER_LOG = "master.csv"
+TRUTH_LOG = "truth.csv"
+TRUTH_GAP_S = 1.0
+"""A follower log ending this long before the mission phase does is continued from the truth record."""
 SUMMARY_JSON = "summary.json"
 THESIS_COLUMNS: tuple[str, ...] = (
     "Tiempo",
@@ -176,6 +182,25 @@ FOLLOWER_COLUMNS: tuple[Column, ...] = (
     _C("nearest_vehicle_m", "m", "distance to the nearest other vehicle this follower knows of"),
 )
 """A follower's log (``follower_<id>.csv``), one row per control tick."""
+
+
+TRUTH_COLUMNS: tuple[Column, ...] = (
+    _C("t_s", "s", "host event-loop time of the sample × the speed-up (the nodes' clock, as their t_s)"),
+    _C("sim_time_s", "s", "simulated time of the sample"),
+    _C("sysid", "", "the vehicle's MAVLink system id (a follower's log is follower_<sysid>.csv)"),
+    _C("lat_deg", "deg", "true latitude (WGS84)"),
+    _C("lon_deg", "deg", "true longitude (WGS84)"),
+    _C("alt_rel_m", "m", "true altitude above home"),
+    _C("north_m", "m", "true position north of the simulator's world home"),
+    _C("east_m", "m", "true position east of the simulator's world home"),
+    _C("down_m", "m", "true position below home"),
+    _C("vel_n_m_s", "m/s", "true velocity north"),
+    _C("vel_e_m_s", "m/s", "true velocity east"),
+    _C("vel_d_m_s", "m/s", "true velocity down"),
+    _C("armed", "", "1 when armed"),
+    _C("landed", "", "1 when on the ground"),
+)
+"""The simulator's truth of every vehicle (``truth.csv``), a row per vehicle every 0.1 s simulated."""
 
 
 def column_names(columns: Iterable[Column | str]) -> list[str]:
@@ -419,6 +444,8 @@ class Run:
     master: pd.DataFrame | None
     followers: dict[str, pd.DataFrame] = field(default_factory=dict)
     summary: dict[str, Any] | None = None
+    truth: pd.DataFrame | None = None
+    """The simulator's truth record (``truth.csv``, :data:`TRUTH_COLUMNS`), when the backend wrote one."""
 
     def mission_interval_s(self) -> tuple[float, float] | None:
         """``(start_s, end_s)`` of the master's mission phase (first and last row with phase == mission)."""
@@ -452,7 +479,8 @@ def _read_csv(path: Path) -> pd.DataFrame:
 
 
 def load_run(run_dir: str | Path) -> Run:
-    """Read ``master.csv``, every ``follower_<id>.csv`` and ``summary.json`` (each optional) of a run folder."""
+    """Read ``master.csv``, every ``follower_<id>.csv``, ``truth.csv`` and ``summary.json`` (each optional) of a
+    run folder."""
     d = Path(run_dir)
     if not d.is_dir():
         raise RunLogError(f"{d}: no such run folder")
@@ -461,6 +489,8 @@ def load_run(run_dir: str | Path) -> Run:
     followers: dict[str, pd.DataFrame] = {}
     for f in sorted(d.glob("follower_*.csv"), key=lambda p: _natural_key(p.stem)):
         followers[f.stem.removeprefix("follower_")] = _read_csv(f)
+    truth_path = d / TRUTH_LOG
+    truth = _read_csv(truth_path) if truth_path.is_file() else None
     summary = None
     sp = d / SUMMARY_JSON
     if sp.is_file():
@@ -468,7 +498,7 @@ def load_run(run_dir: str | Path) -> Run:
             summary = json.loads(sp.read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
             raise RunLogError(f"{sp}: not valid JSON: {exc}") from None
-    return Run(directory=d, master=master, followers=followers, summary=summary)
+    return Run(directory=d, master=master, followers=followers, summary=summary, truth=truth)
 
 
 def _natural_key(s: str) -> list[Any]:
@@ -501,6 +531,50 @@ def _follower_offsets(
     return body, down
 
 
+def truth_tracks(truth: pd.DataFrame | None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The truth record's track of every vehicle, ``{str(sysid): (t_s, ned_m)}`` sorted by time."""
+    if (
+        truth is None
+        or truth.empty
+        or not {"t_s", "sysid", "north_m", "east_m", "down_m"} <= set(truth.columns)
+    ):
+        return {}
+    out = {}
+    for sysid, rows in truth.groupby("sysid", sort=True):
+        rows = rows.sort_values("t_s", kind="stable")
+        out[str(int(sysid))] = (rows["t_s"].to_numpy(dtype=float), _ned(rows))
+    return out
+
+
+def continue_from_truth(
+    tracks: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    truth: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    start_s: float,
+    end_s: float,
+    names: Iterable[str],
+) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], dict[str, float]]:
+    """``tracks`` with each of ``names`` whose track stops more than :data:`TRUTH_GAP_S` before ``end_s``
+    continued by its truth samples after its last row, within ``[start_s, end_s]``. Returns the tracks and,
+    per continued name, the time (``t_s``) from which its track comes from the truth."""
+    out = dict(tracks)
+    truth_from: dict[str, float] = {}
+    for name in names:
+        if name not in truth or name not in tracks:
+            continue
+        t, p = tracks[name]
+        finite = t[np.isfinite(t)]
+        last_s = float(finite.max()) if finite.size else -math.inf
+        if last_s >= end_s - TRUTH_GAP_S:
+            continue
+        tt, tp = truth[name]
+        after = (tt > last_s) & metrics.phase_mask(tt, start_s, end_s)
+        if not after.any():
+            continue
+        out[name] = (np.concatenate([t, tt[after]]), np.concatenate([p.reshape(-1, 3), tp[after]]))
+        truth_from[name] = float(tt[after][0])
+    return out, truth_from
+
+
 def summarize_run(
     run: Run,
     offsets: Mapping[str, Sequence[float]] | None = None,
@@ -518,7 +592,10 @@ def summarize_run(
     ``belief_rms_error_m, belief_max_error_m`` (the thesis' measure), ``time_to_settle_s`` (first time the
     3-D error stays ≤ ``settle_threshold_m`` for ``settle_hold_s``), ``min_separation_m`` with
     ``min_separation_with`` and ``min_separation_t_s`` (closest approach to any other vehicle, master
-    included, during the phase), ``mission_start_s, mission_end_s``, and packet counters when logged.
+    included, during the phase; a follower's track continued from ``run.truth`` where its log stopped, see
+    :func:`continue_from_truth`), ``separation_truth_from_t_s`` (when its own track in the separation turns
+    to the truth, None if its log covers the phase) and ``separation_end_t_s`` (where its track ends),
+    ``mission_start_s, mission_end_s``, and packet counters when logged.
     """
     if run.master is None:
         raise RunLogError(f"{run.directory}: no {MASTER_LOG}: the metrics need the master's truth")
@@ -546,6 +623,8 @@ def summarize_run(
         windows[name] = w
         tracks[name] = (w["t_s"].to_numpy(dtype=float), _ned(w))
 
+    truth = truth_tracks(run.truth)
+    sep_tracks, truth_from = continue_from_truth(tracks, truth, start_s, end_s, windows)
     out: dict[str, dict[str, Any]] = {}
     for name, w in windows.items():
         ft, fp = tracks[name]
@@ -575,10 +654,14 @@ def summarize_run(
         s["belief_rms_error_m"] = sb["rms_error_m"]
         s["belief_max_error_m"] = sb["max_error_m"]
         s["time_to_settle_s"] = metrics.time_to_settle_s(ft, e3, settle_threshold_m, settle_hold_s)
-        sep, pair, sep_t = metrics.min_separation_m(tracks, involving=name)
+        sep, pair, sep_t = metrics.min_separation_m(sep_tracks, involving=name)
         s["min_separation_m"] = sep
         s["min_separation_with"] = None if pair is None else (pair[1] if pair[0] == name else pair[0])
         s["min_separation_t_s"] = sep_t
+        s["separation_truth_from_t_s"] = truth_from.get(name)
+        sep_t_own = sep_tracks[name][0]
+        sep_t_own = sep_t_own[np.isfinite(sep_t_own)]
+        s["separation_end_t_s"] = float(sep_t_own.max()) if sep_t_own.size else math.nan
         s["mission_start_s"] = start_s
         s["mission_end_s"] = end_s
         for counter in (
@@ -700,6 +783,7 @@ def summarize_turns(run: Run) -> list[dict[str, float]]:
         if rate_log is None:
             rate_log = (ft, w["frame_heading_rate_rad_s"].to_numpy(dtype=float))
     assert rate_log is not None
+    tracks, _ = continue_from_truth(tracks, truth_tracks(run.truth), start_s, end_s, run.followers)
     turns = metrics.formation_turns(rate_log[0], rate_log[1], errors, tracks)
     for turn in turns:  # times since the mission's start, as the rest of the summary reads
         turn["start_s"] -= start_s

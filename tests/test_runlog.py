@@ -283,3 +283,48 @@ def test_summary_uses_the_metrics_module(tmp_path: Path) -> None:
     )
     assert math.isnan(s["belief_rms_error_m"])  # column present but empty
     assert s["min_separation_m"] == pytest.approx(math.hypot(10.0, 20.0))
+
+
+def test_separation_continues_from_the_truth_where_a_follower_log_stops(tmp_path: Path) -> None:
+    """Issue 16 item 6: follower 3's node dies at 5 s (its log stops) while its copter hovers at (60, 3) m; the
+    master flies past it 3 m away at 12 s. The truth record carries its track on, so the summary sees that
+    pass (for both), and says from when its track is the truth's; follower 2's own log covers the phase."""
+    folder = RunFolder(tmp_path)
+    t = np.arange(0.0, 20.0, 0.1)
+    with folder.csv("master.csv", MASTER_COLUMNS) as m:
+        for x in t:
+            m.row(
+                t_s=x,
+                phase="mission" if x >= 1.0 else None,
+                north_m=5 * x,
+                east_m=0,
+                down_m=-10,
+                heading_rad=0,
+            )
+    with folder.csv("follower_2.csv", FOLLOWER_COLUMNS) as f:
+        for x in t:
+            f.row(t_s=x, north_m=5 * x, east_m=20, down_m=-10, offset_right_m=20, offset_forward_m=0)
+    with folder.csv("follower_3.csv", FOLLOWER_COLUMNS) as f:
+        for x in t[t <= 5.0]:
+            f.row(t_s=x, north_m=60, east_m=3, down_m=-10, offset_right_m=3, offset_forward_m=60)
+    with folder.csv(runlog.TRUTH_LOG, runlog.TRUTH_COLUMNS) as truth:
+        for x in t:
+            for sysid, (n, e) in ((1, (5 * x, 0)), (2, (5 * x, 20)), (3, (60, 3))):
+                truth.row(t_s=x + 0.01, sysid=sysid, north_m=n, east_m=e, down_m=-10, alt_rel_m=10)
+    run = load_run(tmp_path)
+    assert run.truth is not None and len(run.truth) == 3 * len(t)
+    s = summarize_run(run)
+    dead, alive = s["3"], s["2"]
+    assert dead["min_separation_m"] == pytest.approx(3.0, abs=0.01)
+    assert dead["min_separation_with"] == "master"
+    assert dead["min_separation_t_s"] == pytest.approx(12.0, abs=0.05)
+    assert dead["separation_truth_from_t_s"] == pytest.approx(5.01)
+    assert dead["separation_end_t_s"] == pytest.approx(19.81)  # the last truth sample in the phase
+    assert alive["min_separation_m"] == pytest.approx(17.0, abs=0.01)  # passing the dead one's copter
+    assert alive["min_separation_with"] == "3"
+    assert alive["separation_truth_from_t_s"] is None
+    # Without the truth record the separation stops with the log: the pass is missed.
+    run.truth = None
+    blind = summarize_run(run)
+    assert blind["3"]["min_separation_m"] > 30.0 and blind["3"]["separation_truth_from_t_s"] is None
+    assert blind["3"]["separation_end_t_s"] == pytest.approx(5.0)
