@@ -541,6 +541,9 @@ def sim(
     wind: Annotated[str, typer.Option(help="Steady wind N,E,D in m/s (e.g. 3,0,0).")] = "",
     gps_noise: Annotated[float, typer.Option(help="GPS position noise, m (1σ).")] = 0.0,
     param: SimParams = None,
+    truth_log: Annotated[
+        Path | None, typer.Option(help="Write every vehicle's true state here (CSV, 10 Hz simulated).")
+    ] = None,
 ) -> None:
     """Run the embedded ArduCopter-like simulator: vehicle i on TCP 5760+10·i, like SITL, until Ctrl-C."""
     from swarm_follow.sim.command import run_sim
@@ -559,6 +562,7 @@ def sim(
         wind=wind,
         gps_noise_m=gps_noise,
         params=_params("--param", param),
+        truth_log=truth_log,
     )
     raise typer.Exit(code)
 

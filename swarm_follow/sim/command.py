@@ -6,6 +6,10 @@ exit code 2 on bad input), prints where each vehicle listens, serves until SIGIN
 ``--out udpout:HOST:PORT`` (repeatable) adds a UDP link per vehicle: every vehicle sends to that same
 address from its own socket (a GCS on 14550 sees all of them, told apart by system id) and answers what it
 receives there.
+
+``--truth-log PATH`` writes every vehicle's true state at 10 Hz simulated (``truth.csv``,
+:data:`swarm_follow.runlog.TRUTH_COLUMNS`, stamped with the host's monotonic loop clock times the speed-up: the
+nodes' :class:`swarm_follow.clock.Clock`, so truth and node rows line up): the run's record of where every copter was, whatever its node did.
 """
 
 from __future__ import annotations
@@ -16,10 +20,14 @@ import math
 import signal
 import sys
 import time
-from typing import TextIO
+from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
 
 from swarm_follow.mavlink.connstr import ConnectionStringError, open_connection, parse_connection
 from swarm_follow.sim.world import SimConfig, SimConfigError, SimWorld
+
+if TYPE_CHECKING:
+    from swarm_follow.runlog import CsvLog
 
 
 class SimArgumentError(ValueError):
@@ -75,6 +83,7 @@ def run_sim(
     wind: str = "",
     gps_noise_m: float = 0.0,
     params: dict[str, float] | None = None,
+    truth_log: str | Path | None = None,
     stdout: TextIO | None = None,
     stderr: TextIO | None = None,
 ) -> int:
@@ -110,13 +119,25 @@ def run_sim(
         print(f"error: {exc}", file=se)
         return 2
     wall_start_s = time.monotonic()
+    truth_csv = None
+    if truth_log is not None:
+        from swarm_follow.runlog import TRUTH_COLUMNS, CsvLog
+
+        try:
+            truth_csv = CsvLog(Path(truth_log), TRUTH_COLUMNS)
+        except OSError as exc:
+            print(f"error: cannot write --truth-log {truth_log}: {exc.strerror or exc}", file=se)
+            return 2
     try:
-        asyncio.run(_serve(world, host, base_port, [str(s) for s in specs], so))
+        asyncio.run(_serve(world, host, base_port, [str(s) for s in specs], so, truth_csv))
     except OSError as exc:
         print(f"error: cannot listen: {exc}", file=se)
         return 1
     except KeyboardInterrupt:
         pass
+    finally:
+        if truth_csv is not None:
+            truth_csv.close()
     wall_s = time.monotonic() - wall_start_s
     print(
         f"simulator stopped: {world.time_s:.1f} s simulated in {wall_s:.1f} s wall"
@@ -126,8 +147,13 @@ def run_sim(
     return 0
 
 
-async def _serve(world: SimWorld, host: str, base_port: int, outs: list[str], so: TextIO) -> None:
+async def _serve(
+    world: SimWorld, host: str, base_port: int, outs: list[str], so: TextIO, truth_csv: CsvLog | None = None
+) -> None:
     loop = asyncio.get_running_loop()
+    if truth_csv is not None:
+        speedup = world.config.speedup  # the nodes' Clock.now_s(): the host loop's time in simulated seconds
+        world.record_truth(truth_csv.row, lambda: loop.time() * speedup)
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):

@@ -14,6 +14,12 @@ Ports. :meth:`SimWorld.serve_tcp` opens one TCP server per vehicle at ``base_por
 instance i); every accepted client gets its own endpoint. :meth:`SimWorld.connect` gives an in-memory client
 end instead (virtual-time runs, tests). :meth:`SimWorld.add_stream` attaches any ByteStream (``udpout``).
 
+Truth. :meth:`SimWorld.record_truth` adds a :class:`TruthRecorder`: every vehicle's true state every
+``period_s`` of simulated time (10 Hz by default), stamped with a host clock (the one the nodes log:
+the loop's time × the speed-up), independent of any node: ``swarm-follow sim --truth-log`` writes it as ``truth.csv``
+(:data:`swarm_follow.runlog.TRUTH_COLUMNS`), virtual-time runs keep it in memory; the run summary's
+separation continues a follower's track from it when that follower's node (and its log) stopped.
+
 Layout. Vehicle i's ground position (its EKF origin) is offset from the world home by the layout, in the
 home heading's body frame (x right, y forward): ``line`` puts vehicle i at ``right = i·spacing``; ``grid``
 fills rows of ⌈√N⌉ vehicles, rows stepping backwards. Every vehicle starts facing the home heading.
@@ -104,6 +110,48 @@ class SimConfig:
         return out
 
 
+TRUTH_PERIOD_S = 0.1
+"""Simulated seconds between two truth samples of every vehicle (10 Hz, the nodes' control rate)."""
+
+
+class TruthRecorder:
+    """Samples every vehicle's true state each ``period_s`` of simulated time into ``write_row(**row)``
+    (the :data:`swarm_follow.runlog.TRUTH_COLUMNS`), ``t_s`` from ``clock`` (the host loop's time)."""
+
+    def __init__(
+        self,
+        world: SimWorld,
+        write_row: Callable[..., None],
+        clock: Callable[[], float],
+        period_s: float = TRUTH_PERIOD_S,
+    ) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise SimConfigError(f"truth period must be > 0 s, got {period_s}")
+        self.world = world
+        self.write_row = write_row
+        self.clock = clock
+        self.period_s = period_s
+        self.next_sim_s = world.time_s
+        self.samples = 0
+
+    def on_step(self) -> None:
+        """Called by the world after each physics step: one row per vehicle when a sample is due."""
+        world = self.world
+        if world.time_s < self.next_sim_s - 1e-9:
+            return
+        self.next_sim_s = (math.floor(world.time_s / self.period_s + 1e-6) + 1) * self.period_s
+        t_s = self.clock()
+        for i, copter in enumerate(world.vehicles):
+            t = copter.truth()
+            north_m, east_m, down_m = world.world_ned(i)
+            self.write_row(
+                t_s=t_s, sim_time_s=world.time_s, sysid=copter.sysid, lat_deg=t.lat_deg, lon_deg=t.lon_deg,
+                alt_rel_m=-t.down_m, north_m=north_m, east_m=east_m, down_m=down_m, vel_n_m_s=t.vel_n_m_s,
+                vel_e_m_s=t.vel_e_m_s, vel_d_m_s=t.vel_d_m_s, armed=int(t.armed), landed=int(t.landed),
+            )  # fmt: skip
+        self.samples += 1
+
+
 class SimWorld:
     """N simulated copters, their physics clock and MAVLink endpoints (see module docstring)."""
 
@@ -137,6 +185,7 @@ class SimWorld:
         self.time_s = 0.0
         self.steps = 0
         self.dropped_s = 0.0
+        self.truth_recorders: list[TruthRecorder] = []
         self._tg: asyncio.TaskGroup | None = None
         self._started: set[MavlinkEndpoint] = set()
 
@@ -184,6 +233,15 @@ class SimWorld:
         g_n, g_e = self.ground_ned_m[index]
         return t.north_m + g_n, t.east_m + g_e, t.down_m
 
+    def record_truth(
+        self, write_row: Callable[..., None], clock: Callable[[], float], period_s: float = TRUTH_PERIOD_S
+    ) -> TruthRecorder:
+        """Record every vehicle's truth from now on (see :class:`TruthRecorder`); the first sample is now."""
+        recorder = TruthRecorder(self, write_row, clock, period_s)
+        self.truth_recorders.append(recorder)
+        recorder.on_step()
+        return recorder
+
     # ------------------------------------------------------------------ clock
 
     def step(self, dt_s: float) -> None:
@@ -192,6 +250,8 @@ class SimWorld:
             copter.step(dt_s)
         self.time_s += dt_s
         self.steps += 1
+        for recorder in self.truth_recorders:
+            recorder.on_step()
         for endpoints in self.endpoints:
             for endpoint in list(endpoints):
                 endpoint.tick()
@@ -299,4 +359,4 @@ class SimWorld:
         return [f"tcp:{host}:{base_port + 10 * i}" for i in range(len(self.vehicles))]
 
 
-__all__ = ["LAYOUTS", "SimConfig", "SimConfigError", "SimWorld"]
+__all__ = ["LAYOUTS", "TRUTH_PERIOD_S", "SimConfig", "SimConfigError", "SimWorld", "TruthRecorder"]

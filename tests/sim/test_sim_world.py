@@ -215,3 +215,19 @@ def test_python_m_sim_serves_streams_udpout_and_stops_cleanly_on_sigterm() -> No
             out, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err
         assert "simulator stopped" in out and "Traceback" not in err
+
+
+def test_truth_recorder_samples_every_vehicle_at_10_hz_simulated_on_the_given_clock() -> None:
+    world = SimWorld(SimConfig(n_vehicles=3, spacing_m=10.0))
+    rows: list[dict[str, float]] = []
+    host_s = [100.0]
+    world.record_truth(lambda **row: rows.append(row), lambda: host_s[0])
+    for _ in range(50):  # 1 s simulated at 50 Hz, the host clock advancing 2 s per simulated second
+        host_s[0] += 0.04
+        world.step(0.02)
+    assert len(rows) == 3 * 11  # t = 0, 0.1, ..., 1.0 s, every vehicle
+    assert [r["sysid"] for r in rows[:3]] == [1, 2, 3]
+    assert rows[-1]["sim_time_s"] == pytest.approx(1.0)
+    assert rows[-1]["t_s"] == pytest.approx(102.0)
+    assert rows[-1]["east_m"] == pytest.approx(20.0)  # the world frame: vehicle 3 stands 20 m to the right
+    assert rows[0]["alt_rel_m"] == 0.0 and rows[0]["landed"] == 1
