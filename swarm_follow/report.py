@@ -479,11 +479,15 @@ def turn_table(summary_json: Any) -> tuple[list[str], list[list[str]]]:
 
 
 def _follower_label(name: str, s: Mapping[str, Any]) -> str:
-    """The follower's name; a node that died says so (its metrics stop there while its copter flew on)."""
+    """The follower's name; a node that died says so (its metrics stop there while its copter flew on; its
+    separation goes on from the simulator's truth when the run has one)."""
     died = s.get("node_died")
     if not isinstance(died, Mapping):
         return str(name)
-    return f"{name} (NODE DIED: exit {died.get('exit_code')}, {_cell(died.get('after_s'), '{:.0f}')} s in)"
+    truth = (
+        "; min sep from simulator truth to the end" if s.get("separation_truth_from_t_s") is not None else ""
+    )
+    return f"{name} (NODE DIED: exit {died.get('exit_code')}, {_cell(died.get('after_s'), '{:.0f}')} s in{truth})"
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

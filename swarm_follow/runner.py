@@ -273,7 +273,8 @@ def plan_swarm(settings: RunSettings) -> SwarmPlan:
 
 # ------------------------------------------------------------------------------------------ summaries
 def common_frame(run: runlog.Run) -> runlog.Run:
-    """Re-express every log's NED columns in one frame (about the master's first fix), from lat/lon.
+    """Re-express every log's NED columns (and the truth record's) in one frame (about the master's first
+    fix), from lat/lon.
 
     Each node keeps its own local frame; comparing positions across logs needs a shared one."""
     if run.master is None or run.master.empty:
@@ -299,6 +300,7 @@ def common_frame(run: runlog.Run) -> runlog.Run:
         master=refit(m, False),
         followers={k: refit(v, True) for k, v in run.followers.items()},
         summary=run.summary,
+        truth=None if run.truth is None or run.truth.empty else refit(run.truth, False),
     )
 
 
@@ -321,8 +323,9 @@ def format_summary(
     per_follower: dict[str, dict[str, Any]], turns: list[dict[str, float]] | None = None
 ) -> str:
     """The console table: slot error against the master's true heading, against the formation frame, and
-    the closest approach (a follower whose node died is marked: ``node_died``, exit code and when); then one
-    line per formation turn (re-form time, separation)."""
+    the closest approach (a follower whose node died is marked: ``node_died``, exit code and when, and
+    whether the simulator's truth carried its copter's separation on to the end); then one line per
+    formation turn (re-form time, separation)."""
     lines = [f"{'follower':>9} {'RMS m':>8} {'p95 m':>8} {'max m':>8} {'frame RMS m':>12} {'min sep m':>10}"]
     for name, s in per_follower.items():
         line = (
@@ -332,8 +335,12 @@ def format_summary(
         )
         died = s.get("node_died")
         if died:
-            line += (f"  NODE DIED (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: its metrics "
-                     "stop there, its copter flew on")  # fmt: skip
+            line += f"  NODE DIED (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: "
+            if s.get("separation_truth_from_t_s") is not None:
+                line += ("its slot metrics stop there; min sep covers its copter (simulator truth) to the end "
+                         "of the run")  # fmt: skip
+            else:
+                line += "its metrics stop there (no truth record), its copter flew on"
         lines.append(line)
     for turn in turns or []:
         lines.append(
@@ -395,16 +402,18 @@ def make_node(
 
 
 def memory_logs_frames(
-    logs: dict[str, Any], *, summarise: bool = True
+    logs: dict[str, Any], *, summarise: bool = True, truth: pd.DataFrame | None = None
 ) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[str, dict[str, Any]]]:
     """In-memory node logs (``"master"`` and each follower's sysid → ``MemoryLog``) as frames, with the run
-    summary (empty when ``summarise`` is False or the logs cannot be summarised)."""
+    summary (empty when ``summarise`` is False or the logs cannot be summarised; its separation continued
+    from ``truth``, the simulator's record, where a follower's log stopped)."""
     master_df = pd.DataFrame(logs["master"].rows)
     follower_dfs = {name: pd.DataFrame(log.rows) for name, log in logs.items() if name != "master"}
     summary: dict[str, dict[str, Any]] = {}
     if summarise:
+        run = runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs, truth=truth)
         with contextlib.suppress(runlog.RunLogError, KeyError):
-            summary = summarize(runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs))
+            summary = summarize(run)
     return master_df, follower_dfs, summary
 
 
@@ -425,10 +434,12 @@ class VirtualResult:
     """The simulated-time limit, when the flight hit it (else None)."""
     interrupted: bool = False
     """Stopped by Ctrl-C (``stop_on_sigint``)."""
+    truth: pd.DataFrame | None = None
+    """The world's truth of every vehicle (:data:`runlog.TRUTH_COLUMNS`, 10 Hz simulated; None without logs)."""
 
     def turns(self) -> list[dict[str, float]]:
         """The formation's turns in this flight (:func:`runlog.summarize_turns`)."""
-        run = runlog.Run(directory=Path("."), master=self.master, followers=self.followers)
+        run = runlog.Run(directory=Path("."), master=self.master, followers=self.followers, truth=self.truth)
         return runlog.summarize_turns(common_frame(run))
 
 
@@ -486,6 +497,9 @@ async def fly_virtual_async(
     hit_limit_s: float | None = None
     nodes: dict[str, Any] = {}
     codes: dict[str, int] = {}
+    truth_rows: list[dict[str, Any]] = []
+    if keep_logs:
+        world.record_truth(lambda **row: truth_rows.append(row), loop.time)
 
     async def fly(name: str, index: int) -> None:
         async with Vehicle.connect(world.connect(index)) as vehicle:
@@ -537,7 +551,8 @@ async def fly_virtual_async(
         code = EXIT_TIME_LIMIT if hit_limit_s is not None else EXIT_INTERRUPTED
         for name in ["master", *(f"{k + 2}" for k in range(settings.followers))]:
             codes.setdefault(name, code)
-    master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs)
+    truth = pd.DataFrame(truth_rows, columns=runlog.column_names(runlog.TRUTH_COLUMNS)) if keep_logs else None
+    master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs, truth=truth)
     stats = {name: node.stats for name, node in nodes.items() if name != "master"}
     return VirtualResult(
         master=master_df,
@@ -549,6 +564,7 @@ async def fly_virtual_async(
         exit_codes=codes,
         time_limit_s=hit_limit_s,
         interrupted=bool(interrupted),
+        truth=truth,
     )
 
 
@@ -582,6 +598,8 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
     result.master.to_csv(folder.path(runlog.MASTER_LOG), index=False)
     for name, df in result.followers.items():
         df.to_csv(folder.path(runlog.follower_log_name(name)), index=False)
+    if result.truth is not None:
+        result.truth.to_csv(folder.path(runlog.TRUTH_LOG), index=False)
     turns: list[dict[str, float]] = []
     run: runlog.Run | None = None
     try:
@@ -699,7 +717,8 @@ class RealtimeRun:
             if s.sitl_binary is not None:
                 argv += ["--sitl-binary", str(s.sitl_binary)]
         else:
-            argv = ["sim", *common, "--ready-delay", str(s.ready_delay_s), "--seed", str(s.seed)]
+            argv = ["sim", *common, "--ready-delay", str(s.ready_delay_s), "--seed", str(s.seed),
+                    "--truth-log", str(self.folder.path(runlog.TRUTH_LOG))]  # fmt: skip
             for name, value in s.sim_params.items():
                 argv += ["--param", f"{name}={value!r}"]
         self.sim = await self._spawn("simulator", argv, stdout_pipe=True)
@@ -962,6 +981,7 @@ class RealtimeRun:
             "plan": {"follower_slots": self.plan.follower_slots},
             "exit_codes": codes,
             "nodes_died": self.died,
+            "truth_log": runlog.TRUTH_LOG if run.truth is not None else None,
             "followers": per_follower,
             "turns": turns,
         }

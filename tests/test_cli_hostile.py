@@ -142,6 +142,8 @@ def test_a_virtual_run_that_hits_its_time_limit_exits_non_zero(tmp_path: Path) -
     result = fly_virtual(RunSettings(followers=1), max_sim_time_s=50.0)
     assert result.time_limit_s == 50.0
     assert result.exit_codes == {"master": EXIT_TIME_LIMIT, "2": EXIT_TIME_LIMIT}
+    assert result.truth is not None and set(result.truth["sysid"]) == {1, 2}  # the world's record, 10 Hz
+    assert len(result.truth) >= 2 * 500 and result.truth["t_s"].max() >= 49.9
     proc = subprocess.run([sys.executable, "-c", "import sys; from swarm_follow import runner; sys.exit("
                            "runner.run_virtual_swarm(runner.RunSettings(followers=1, log_root=sys.argv[1]), "
                            "max_sim_time_s=50.0))", str(tmp_path)], capture_output=True, text=True,
@@ -149,6 +151,7 @@ def test_a_virtual_run_that_hits_its_time_limit_exits_non_zero(tmp_path: Path) -
     assert proc.returncode == 1, proc.stderr
     assert "time limit of 50 s" in proc.stderr and "master, 2 still flying" in proc.stderr
     assert len(list(tmp_path.glob("*/follower_2.csv"))) == 1  # what was flown is written
+    assert len(list(tmp_path.glob("*/truth.csv"))) == 1
 
 
 def test_ctrl_c_in_a_virtual_run_writes_what_it_has_and_exits_130(tmp_path: Path) -> None:

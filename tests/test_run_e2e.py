@@ -115,7 +115,8 @@ def _command_lines() -> list[tuple[int, list[str]]]:
 
 
 def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> None:
-    """Issue 16 row 10: a follower killed mid-run was listed with ordinary-looking metrics."""
+    """Issue 16 row 10: a follower killed mid-run was listed with ordinary-looking metrics, and the separation
+    figures stopped covering its still-hovering copter (item 6: now continued from the simulator's truth)."""
     mission = tmp_path / "short.csv"
     mission.write_text("time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg\n0,0,0,0,0\n2,0,0,0,0\n4,3,0,0,0\n20,3,0,0,0\n"
                        "22,0,0,0,0\n24,0,0,0,0\n")  # fmt: skip
@@ -129,7 +130,9 @@ def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> N
         while time.monotonic() < deadline and victim is None:
             time.sleep(1.0)
             logs = list(runs.glob("*/follower_3.csv"))
-            if logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any():
+            masters = list(runs.glob("*/master.csv"))  # killed once the mission is under way: mid-flight
+            if (logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any()
+                    and masters and (pd.read_csv(masters[0])["phase"] == "mission").any()):  # fmt: skip
                 connect = f"tcp:127.0.0.1:{base_port + 20}"
                 victim = next(pid for pid, argv in _command_lines() if connect in argv and "follower" in argv)
         assert victim is not None, "follower 3 never started following"
@@ -140,10 +143,27 @@ def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> N
             proc.kill()
             proc.wait()
     assert proc.returncode == 1, out + err
-    summary = json.loads((_run_folder(runs) / "summary.json").read_text())
+    folder = _run_folder(runs)
+    summary = json.loads((folder / "summary.json").read_text())
     assert summary["nodes_died"]["follower_3"]["exit_code"] == -9
     assert summary["followers"]["3"]["node_died"]["after_s"] > 0
     assert "node_died" not in summary["followers"]["2"]
     (row,) = [line for line in out.splitlines() if line.split()[:1] == ["3"]]
     assert "NODE DIED (exit -9)" in row
+    assert "min sep covers its copter (simulator truth) to the end of the run" in row
     assert "node follower_3 died (exit -9)" in err
+    # Issue 16 item 6: the separation keeps covering the dead follower's copter, from the simulator's truth.
+    assert summary["truth_log"] == "truth.csv"
+    truth = pd.read_csv(folder / "truth.csv")
+    assert set(truth["sysid"]) == {1, 2, 3}
+    dead, alive = summary["followers"]["3"], summary["followers"]["2"]
+    log_end_s = float(pd.read_csv(folder / "follower_3.csv")["t_s"].max())
+    assert dead["mission_start_s"] < log_end_s < dead["mission_end_s"] - 2.0  # it died mid-mission
+    assert log_end_s < dead["separation_truth_from_t_s"] < log_end_s + 0.5  # the truth takes over there
+    assert dead["separation_end_t_s"] > dead["mission_end_s"] - 0.5  # ... and carries it to the end
+    after = truth[
+        (truth["sysid"] == 3) & (truth["t_s"] > log_end_s) & (truth["t_s"] <= dead["mission_end_s"])
+    ]
+    assert len(after) > 10 and after["alt_rel_m"].min() > 10.0  # its copter hovered on, airborne
+    assert alive["separation_truth_from_t_s"] is None  # a live follower's own log covers the phase
+    assert alive["separation_end_t_s"] > alive["mission_end_s"] - 0.5
