@@ -264,3 +264,10 @@ def test_a_follower_whose_node_died_is_marked_in_the_table() -> None:
     _, rows = report.summary_rows(summary)
     assert rows[0][0] == "2"
     assert rows[1][0] == "3 (NODE DIED: exit -9, 37 s in)"
+
+
+def test_a_dead_follower_covered_by_the_truth_record_says_so() -> None:
+    """Issue 16 item 6: its separation goes on from the simulator's truth to the end of the run."""
+    summary = {"3": {"node_died": {"exit_code": -9, "after_s": 37.2}, "separation_truth_from_t_s": 512.3}}
+    _, rows = report.summary_rows(summary)
+    assert rows[0][0] == "3 (NODE DIED: exit -9, 37 s in; min sep from simulator truth to the end)"
