@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 import os
 import signal
@@ -47,6 +48,8 @@ from swarm_follow.missions import PilotTrack, WaypointMission
 from swarm_follow.nodes.follower import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
 from swarm_follow.safety import MAX_MASTER_TIMEOUT_S, MAX_PERIOD_S, SafetyConfig, default_master_timeout_s
+
+_log = logging.getLogger(__name__)
 
 UPV_HOME = (39.4825, -0.3465, 10.0, 0.0)
 """UPV Valencia, where the thesis flew: lat_deg, lon_deg, alt_m, heading_deg."""
@@ -434,6 +437,9 @@ class VirtualResult:
     """The simulated-time limit, when the flight hit it (else None)."""
     interrupted: bool = False
     """Stopped by Ctrl-C (``stop_on_sigint``)."""
+    nodes_died: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Followers whose node raised (``follower_<id>``: exit code 1, simulated seconds in, the error): the
+    flight went on without them, as a real-time run's does without a dead node process."""
     truth: pd.DataFrame | None = None
     """The world's truth of every vehicle (:data:`runlog.TRUTH_COLUMNS`, 10 Hz simulated; None without logs)."""
 
@@ -497,6 +503,7 @@ async def fly_virtual_async(
     hit_limit_s: float | None = None
     nodes: dict[str, Any] = {}
     codes: dict[str, int] = {}
+    died: dict[str, dict[str, Any]] = {}
     truth_rows: list[dict[str, Any]] = []
     if keep_logs:
         world.record_truth(lambda **row: truth_rows.append(row), loop.time)
@@ -513,7 +520,19 @@ async def fly_virtual_async(
                 key=settings.key,
             )
             node = nodes[name] = make_node(settings, plan, mission, io, index)
-            codes[name] = await node.run()
+            if index == 0:
+                codes[name] = await node.run()
+                return
+            try:
+                codes[name] = await node.run()
+            except Exception as exc:  # a dead follower node; its copter brakes and hovers on in the world
+                while isinstance(exc, ExceptionGroup) and len(exc.exceptions) == 1:
+                    exc = exc.exceptions[0]
+                codes[name] = 1
+                after_s = round(loop.time() - start_s, 1)
+                error = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                died[f"follower_{name}"] = {"exit_code": 1, "after_s": after_s, "error": error}
+                _log.error("follower %s died %.0f s into the run: %s", name, after_s, error)
 
     for k in range(settings.followers):
         logs[f"{k + 2}"] = MemoryLog()
@@ -553,6 +572,9 @@ async def fly_virtual_async(
             codes.setdefault(name, code)
     truth = pd.DataFrame(truth_rows, columns=runlog.column_names(runlog.TRUTH_COLUMNS)) if keep_logs else None
     master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs, truth=truth)
+    for node_name, entry in died.items():
+        if node_name.removeprefix("follower_") in summary:
+            summary[node_name.removeprefix("follower_")]["node_died"] = entry
     stats = {name: node.stats for name, node in nodes.items() if name != "master"}
     return VirtualResult(
         master=master_df,
@@ -565,6 +587,7 @@ async def fly_virtual_async(
         time_limit_s=hit_limit_s,
         interrupted=bool(interrupted),
         truth=truth,
+        nodes_died=died,
     )
 
 
@@ -614,6 +637,8 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
             "settings": settings.describe(),
             "followers": result.summary,
             "turns": turns,
+            "nodes_died": result.nodes_died,
+            "truth_log": runlog.TRUTH_LOG if result.truth is not None else None,
             "sim_time_s": result.sim_time_s,
             "wall_time_s": result.wall_time_s,
         },
@@ -624,6 +649,9 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
     except (runlog.RunLogError, ValueError, KeyError):
         if not (result.interrupted or result.time_limit_s is not None):
             raise
+    for name, died in result.nodes_died.items():
+        print(f"swarm-follow: node {name} died (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: "
+              f"{died['error']}", file=sys.stderr)  # fmt: skip
     if result.interrupted:
         print(f"swarm-follow: interrupted after {result.sim_time_s:.0f} s of simulated time; the flight so far is in "
               f"{folder.directory}", file=sys.stderr)  # fmt: skip

@@ -310,3 +310,33 @@ def test_simulator_parameters_are_checked() -> None:
     with pytest.raises(ValueError, match="unknown simulator parameter"):
         RunSettings(sim_params={"sim_yaw_tilt": 0}).validate()  # names as ArduPilot spells them
     RunSettings(sim_params={"SIM_YAW_TILT": 0, "WPNAV_ACCEL": 300.0}).validate()
+
+
+def test_a_follower_node_that_raises_dies_alone_and_the_truth_covers_its_copter(short_mission: Path) -> None:
+    """Issue 16 item 6 in virtual time: follower 3's node raises mid-mission; the flight goes on without it
+    (exit code 1 for it, its death in ``nodes_died`` and the summary), and the separation keeps covering
+    its braked, hovering copter to the end of the mission from the world's truth."""
+
+    async def kill_follower_3(world: Any, bus: Any, nodes: dict[str, Any]) -> None:
+        node = await _wait_following(nodes, "3")
+        while nodes["master"].phase != "mission":
+            await asyncio.sleep(0.5)
+        await asyncio.sleep(5.0)
+
+        def broken(*_: Any, **__: Any) -> None:
+            raise RuntimeError("injected fault")
+
+        node._record_tick = broken
+
+    settings = RunSettings(followers=2, mission=str(short_mission), sim_params=dict(IDEAL_ATTITUDE))
+    result = fly_virtual(settings, during=kill_follower_3, max_sim_time_s=400.0)
+    assert result.exit_codes == {"master": 0, "2": 0, "3": 1}
+    died = result.nodes_died["follower_3"]
+    assert died["exit_code"] == 1 and "RuntimeError: injected fault" in died["error"]
+    dead, alive = result.summary["3"], result.summary["2"]
+    assert dead["node_died"] == died and "node_died" not in alive
+    log_end_s = float(result.followers["3"]["t_s"].max())
+    assert dead["mission_start_s"] < log_end_s < dead["mission_end_s"] - 10.0
+    assert log_end_s < dead["separation_truth_from_t_s"] < log_end_s + 0.2
+    assert dead["separation_end_t_s"] > dead["mission_end_s"] - 0.2
+    assert alive["separation_truth_from_t_s"] is None
