@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 import os
 import signal
@@ -48,6 +49,8 @@ from swarm_follow.missions import PilotTrack, WaypointMission
 from swarm_follow.nodes.follower import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
 from swarm_follow.safety import MAX_MASTER_TIMEOUT_S, MAX_PERIOD_S, SafetyConfig, default_master_timeout_s
+
+_log = logging.getLogger(__name__)
 
 UPV_HOME = (39.4825, -0.3465, 10.0, 0.0)
 """UPV Valencia, where the thesis flew: lat_deg, lon_deg, alt_m, heading_deg."""
@@ -274,7 +277,8 @@ def plan_swarm(settings: RunSettings) -> SwarmPlan:
 
 # ------------------------------------------------------------------------------------------ summaries
 def common_frame(run: runlog.Run) -> runlog.Run:
-    """Re-express every log's NED columns in one frame (about the master's first fix), from lat/lon.
+    """Re-express every log's NED columns (and the truth record's) in one frame (about the master's first
+    fix), from lat/lon.
 
     Each node keeps its own local frame; comparing positions across logs needs a shared one."""
     if run.master is None or run.master.empty:
@@ -300,6 +304,7 @@ def common_frame(run: runlog.Run) -> runlog.Run:
         master=refit(m, False),
         followers={k: refit(v, True) for k, v in run.followers.items()},
         summary=run.summary,
+        truth=None if run.truth is None or run.truth.empty else refit(run.truth, False),
     )
 
 
@@ -322,8 +327,9 @@ def format_summary(
     per_follower: dict[str, dict[str, Any]], turns: list[dict[str, float]] | None = None
 ) -> str:
     """The console table: slot error against the master's true heading, against the formation frame, and
-    the closest approach (a follower whose node died is marked: ``node_died``, exit code and when); then one
-    line per formation turn (re-form time, separation)."""
+    the closest approach (a follower whose node died is marked: ``node_died``, exit code and when, and
+    whether the simulator's truth carried its copter's separation on to the end); then one line per
+    formation turn (re-form time, separation)."""
     lines = [f"{'follower':>9} {'RMS m':>8} {'p95 m':>8} {'max m':>8} {'frame RMS m':>12} {'min sep m':>10}"]
     for name, s in per_follower.items():
         line = (
@@ -333,8 +339,12 @@ def format_summary(
         )
         died = s.get("node_died")
         if died:
-            line += (f"  NODE DIED (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: its metrics "
-                     "stop there, its copter flew on")  # fmt: skip
+            line += f"  NODE DIED (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: "
+            if s.get("separation_truth_from_t_s") is not None:
+                line += ("its slot metrics stop there; min sep covers its copter (simulator truth) to the end "
+                         "of the run")  # fmt: skip
+            else:
+                line += "its metrics stop there (no truth record), its copter flew on"
         lines.append(line)
     for turn in turns or []:
         lines.append(
@@ -396,16 +406,18 @@ def make_node(
 
 
 def memory_logs_frames(
-    logs: dict[str, Any], *, summarise: bool = True
+    logs: dict[str, Any], *, summarise: bool = True, truth: pd.DataFrame | None = None
 ) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[str, dict[str, Any]]]:
     """In-memory node logs (``"master"`` and each follower's sysid → ``MemoryLog``) as frames, with the run
-    summary (empty when ``summarise`` is False or the logs cannot be summarised)."""
+    summary (empty when ``summarise`` is False or the logs cannot be summarised; its separation continued
+    from ``truth``, the simulator's record, where a follower's log stopped)."""
     master_df = pd.DataFrame(logs["master"].rows)
     follower_dfs = {name: pd.DataFrame(log.rows) for name, log in logs.items() if name != "master"}
     summary: dict[str, dict[str, Any]] = {}
     if summarise:
+        run = runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs, truth=truth)
         with contextlib.suppress(runlog.RunLogError, KeyError):
-            summary = summarize(runlog.Run(directory=Path("."), master=master_df, followers=follower_dfs))
+            summary = summarize(run)
     return master_df, follower_dfs, summary
 
 
@@ -426,10 +438,15 @@ class VirtualResult:
     """The simulated-time limit, when the flight hit it (else None)."""
     interrupted: bool = False
     """Stopped by Ctrl-C (``stop_on_sigint``)."""
+    nodes_died: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Followers whose node raised (``follower_<id>``: exit code 1, simulated seconds in, the error): the
+    flight went on without them, as a real-time run's does without a dead node process."""
+    truth: pd.DataFrame | None = None
+    """The world's truth of every vehicle (:data:`runlog.TRUTH_COLUMNS`, 10 Hz simulated; None without logs)."""
 
     def turns(self) -> list[dict[str, float]]:
         """The formation's turns in this flight (:func:`runlog.summarize_turns`)."""
-        run = runlog.Run(directory=Path("."), master=self.master, followers=self.followers)
+        run = runlog.Run(directory=Path("."), master=self.master, followers=self.followers, truth=self.truth)
         return runlog.summarize_turns(common_frame(run))
 
 
@@ -487,6 +504,10 @@ async def fly_virtual_async(
     hit_limit_s: float | None = None
     nodes: dict[str, Any] = {}
     codes: dict[str, int] = {}
+    died: dict[str, dict[str, Any]] = {}
+    truth_rows: list[dict[str, Any]] = []
+    if keep_logs:
+        world.record_truth(lambda **row: truth_rows.append(row), loop.time)
 
     async def fly(name: str, index: int) -> None:
         async with Vehicle.connect(world.connect(index)) as vehicle:
@@ -500,7 +521,19 @@ async def fly_virtual_async(
                 key=settings.key,
             )
             node = nodes[name] = make_node(settings, plan, mission, io, index)
-            codes[name] = await node.run()
+            if index == 0:
+                codes[name] = await node.run()
+                return
+            try:
+                codes[name] = await node.run()
+            except Exception as exc:  # a dead follower node; its copter brakes and hovers on in the world
+                while isinstance(exc, ExceptionGroup) and len(exc.exceptions) == 1:
+                    exc = exc.exceptions[0]
+                codes[name] = 1
+                after_s = round(loop.time() - start_s, 1)
+                error = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                died[f"follower_{name}"] = {"exit_code": 1, "after_s": after_s, "error": error}
+                _log.error("follower %s died %.0f s into the run: %s", name, after_s, error)
 
     for k in range(settings.followers):
         logs[f"{k + 2}"] = MemoryLog()
@@ -540,7 +573,11 @@ async def fly_virtual_async(
         code = EXIT_TIME_LIMIT if hit_limit_s is not None else EXIT_INTERRUPTED
         for name in ["master", *(f"{k + 2}" for k in range(settings.followers))]:
             codes.setdefault(name, code)
-    master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs)
+    truth = pd.DataFrame(truth_rows, columns=runlog.column_names(runlog.TRUTH_COLUMNS)) if keep_logs else None
+    master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs, truth=truth)
+    for node_name, entry in died.items():
+        if node_name.removeprefix("follower_") in summary:
+            summary[node_name.removeprefix("follower_")]["node_died"] = entry
     stats = {name: node.stats for name, node in nodes.items() if name != "master"}
     return VirtualResult(
         master=master_df,
@@ -552,6 +589,8 @@ async def fly_virtual_async(
         exit_codes=codes,
         time_limit_s=hit_limit_s,
         interrupted=bool(interrupted),
+        truth=truth,
+        nodes_died=died,
     )
 
 
@@ -585,6 +624,8 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
     result.master.to_csv(folder.path(runlog.MASTER_LOG), index=False)
     for name, df in result.followers.items():
         df.to_csv(folder.path(runlog.follower_log_name(name)), index=False)
+    if result.truth is not None:
+        result.truth.to_csv(folder.path(runlog.TRUTH_LOG), index=False)
     turns: list[dict[str, float]] = []
     run: runlog.Run | None = None
     try:
@@ -599,6 +640,8 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
             "settings": settings.describe(),
             "followers": result.summary,
             "turns": turns,
+            "nodes_died": result.nodes_died,
+            "truth_log": runlog.TRUTH_LOG if result.truth is not None else None,
             "sim_time_s": result.sim_time_s,
             "wall_time_s": result.wall_time_s,
         },
@@ -609,6 +652,9 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
     except (runlog.RunLogError, ValueError, KeyError):
         if not (result.interrupted or result.time_limit_s is not None):
             raise
+    for name, died in result.nodes_died.items():
+        print(f"swarm-follow: node {name} died (exit {died['exit_code']}) {died['after_s']:.0f} s into the run: "
+              f"{died['error']}", file=sys.stderr)  # fmt: skip
     if result.interrupted:
         print(f"swarm-follow: interrupted after {result.sim_time_s:.0f} s of simulated time; the flight so far is in "
               f"{folder.directory}", file=sys.stderr)  # fmt: skip
@@ -702,7 +748,8 @@ class RealtimeRun:
             if s.sitl_binary is not None:
                 argv += ["--sitl-binary", str(s.sitl_binary)]
         else:
-            argv = ["sim", *common, "--ready-delay", str(s.ready_delay_s), "--seed", str(s.seed)]
+            argv = ["sim", *common, "--ready-delay", str(s.ready_delay_s), "--seed", str(s.seed),
+                    "--truth-log", str(self.folder.path(runlog.TRUTH_LOG))]  # fmt: skip
             for name, value in s.sim_params.items():
                 argv += ["--param", f"{name}={value!r}"]
         self.sim = await self._spawn("simulator", argv, stdout_pipe=True)
@@ -965,6 +1012,7 @@ class RealtimeRun:
             "plan": {"follower_slots": self.plan.follower_slots},
             "exit_codes": codes,
             "nodes_died": self.died,
+            "truth_log": runlog.TRUTH_LOG if run.truth is not None else None,
             "followers": per_follower,
             "turns": turns,
         }
