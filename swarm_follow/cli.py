@@ -60,10 +60,10 @@ FormationHeading = Annotated[
     ),
 ]
 FormationTurnRate = Annotated[
-    float | None,
+    str,
     typer.Option(
-        help="Turn-rate limit of the formation, deg/s (default: derived from the outermost slot and the "
-        "followers' caps; inf: none, the slots swing with the master's heading at once)."
+        help="Turn-rate limit of the formation, deg/s: inf (default) none, the slots swing with the master's "
+        "heading at once; auto derives it from the outermost slot and the followers' caps; or a number."
     ),
 ]
 MasterTimeout = Annotated[
@@ -94,6 +94,19 @@ class CliError(Exception):
 
 def fail(message: str) -> NoReturn:
     raise CliError(message)
+
+
+def _turn_rate(text: str) -> float | None:
+    """``--formation-turn-rate``: ``auto`` (None: derived), ``inf`` or a positive number of deg/s."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        fail(f"--formation-turn-rate must be auto, inf or a number of deg/s, got {text!r}")
+    if not value > 0:
+        fail(f"--formation-turn-rate must be > 0 deg/s (or auto, inf), got {text}")
+    return value
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -255,7 +268,7 @@ def run(
     max_speed: MaxSpeed = 12.0,
     landing_spacing: LandingSpacing = 8.0,
     formation_heading: FormationHeading = "master",
-    formation_turn_rate: FormationTurnRate = None,
+    formation_turn_rate: FormationTurnRate = "inf",
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
     sim_param: SimParams = None,
@@ -310,7 +323,7 @@ def run(
         estimator_params=_params("--estimator-param", estimator_param),
         landing_spacing_m=landing_spacing,
         formation_heading=formation_heading,
-        formation_turn_rate_deg_s=formation_turn_rate,
+        formation_turn_rate_deg_s=_turn_rate(formation_turn_rate),
         sim_params=_params("--sim-param", sim_param),
     )
     try:
@@ -408,7 +421,7 @@ def node_follower(
     max_speed: MaxSpeed = 12.0,
     landing_spacing: LandingSpacing = 8.0,
     formation_heading: FormationHeading = "master",
-    formation_turn_rate: FormationTurnRate = None,
+    formation_turn_rate: FormationTurnRate = "inf",
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
     takeoff_alt: Annotated[float, typer.Option(help="Take-off altitude, m.")] = 20.0,
@@ -471,7 +484,7 @@ def node_follower(
             estimator_params=_params("--estimator-param", estimator_param),
             landing_spacing_m=landing_spacing,
             formation_heading=formation_heading,
-            formation_turn_rate_deg_s=formation_turn_rate,
+            formation_turn_rate_deg_s=_turn_rate(formation_turn_rate),
         )
         from swarm_follow.runner import check_geometry
 

@@ -48,6 +48,11 @@ turning slot also needs centripetal acceleration."""
 ACCEL_SHARE = 0.5
 """Share of the followers' acceleration cap the outermost slot's rotation may use. Half: ArduCopter's GUIDED
 shaper gives the copter WPNAV_ACCEL (2.5 m/s² by default), half the 5 m/s² command cap."""
+DEFAULT_MAX_RATE_RAD_S = math.radians(12.0)
+"""The derived rate limit never exceeds this (12 °/s, a brisk pilot's yaw). A tight formation (a 15 m
+circle) would otherwise be allowed 30 °/s or more by the speed budget: its slots then sweep round at 8 m/s,
+faster than the separation layer's stopping distance allows between neighbours 15 m apart, and a frame
+catching up after a lag at that rate set the swarm fighting itself (the 30-minute soak came within 2.1 m)."""
 MIN_RATE_SHARE = 0.05
 """The rate limit never falls below this share of the hover rate limit. A master flying at the speed budget
 leaves nothing for the rotation: the formation then turns (almost) only where the master slows, as it does
@@ -104,8 +109,8 @@ def derived_turn_limits(
     """Turn limits at which every slot out to ``outer_radius_m`` stays flyable for followers capped at
     ``max_speed_h_m_s`` and ``max_accel_m_s2`` (:data:`SPEED_SHARE`, :data:`ACCEL_SHARE`).
 
-    ``max_rate_rad_s``: an explicit cap on top (None: derived only; ``inf`` disables the governor: returns
-    None). A formation whose slots all sit on the master (radius 0) needs no governor either.
+    ``max_rate_rad_s``: an explicit cap on top (None: :data:`DEFAULT_MAX_RATE_RAD_S`; ``inf`` disables the
+    governor: returns None). A formation whose slots all sit on the master (radius 0) needs no governor either.
     """
     if max_rate_rad_s is not None and not max_rate_rad_s > 0:
         raise FrameError(f"formation turn rate must be > 0 (or inf), got {max_rate_rad_s}")
@@ -120,7 +125,7 @@ def derived_turn_limits(
         outer_radius_m=float(outer_radius_m),
         speed_budget_m_s=SPEED_SHARE * speed,
         accel_budget_m_s2=ACCEL_SHARE * accel,
-        max_rate_cap_rad_s=math.inf if max_rate_rad_s is None else float(max_rate_rad_s),
+        max_rate_cap_rad_s=DEFAULT_MAX_RATE_RAD_S if max_rate_rad_s is None else float(max_rate_rad_s),
     )
 
 

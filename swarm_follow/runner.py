@@ -155,8 +155,8 @@ class RunSettings:
     """Spacing of the landing formation (the followers' ``landing_spacing_m``)."""
     formation_heading: str = "master"
     """What the formation frame follows (master, track, fixed: the followers' ``formation_heading``)."""
-    formation_turn_rate_deg_s: float | None = None
-    """The formation frame's turn-rate limit (None: derived; inf: no governor)."""
+    formation_turn_rate_deg_s: float | None = math.inf
+    """The formation frame's turn-rate limit (inf, the default: no governor; None: derived, ``auto``)."""
     sim_params: dict[str, float] = field(default_factory=dict)
     """Embedded simulator parameters NAME=VALUE for every vehicle (its ArduCopter ones and its ``SIM_*``
     switches, e.g. ``SIM_YAW_TILT 0`` and ``SIM_BODY_RATES 0`` for an ideal attitude)."""
@@ -842,8 +842,8 @@ class RealtimeRun:
             "--landing-spacing", str(s.landing_spacing_m),
             "--formation-heading", s.formation_heading,
         ]  # fmt: skip
-        if s.formation_turn_rate_deg_s is not None:
-            args += ["--formation-turn-rate", str(s.formation_turn_rate_deg_s)]
+        rate = s.formation_turn_rate_deg_s
+        args += ["--formation-turn-rate", "auto" if rate is None else str(rate)]
         for name, value in s.controller_params.items():
             args += ["--controller-param", f"{name}={value}"]
         for name, value in s.estimator_params.items():
