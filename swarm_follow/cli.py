@@ -97,16 +97,14 @@ def fail(message: str) -> NoReturn:
 
 
 def _turn_rate(text: str) -> float | None:
-    """``--formation-turn-rate``: ``auto`` (None: derived), ``inf`` or a positive number of deg/s."""
+    """``--formation-turn-rate``: ``auto`` (None: derived), ``inf`` or a number of deg/s (its range is
+    checked once, by the configs: ``formation_frame.check_frame_options``)."""
     if text.strip().lower() == "auto":
         return None
     try:
-        value = float(text)
+        return float(text)
     except ValueError:
         fail(f"--formation-turn-rate must be auto, inf or a number of deg/s, got {text!r}")
-    if not value > 0:
-        fail(f"--formation-turn-rate must be > 0 deg/s (or auto, inf), got {text}")
-    return value
 
 
 def _check_positive(name: str, value: float) -> None:
