@@ -51,8 +51,10 @@ shaper gives the copter WPNAV_ACCEL (2.5 m/s² by default), half the 5 m/s² com
 DEFAULT_MAX_RATE_RAD_S = math.radians(12.0)
 """The derived rate limit never exceeds this (12 °/s, a brisk pilot's yaw). A tight formation (a 15 m
 circle) would otherwise be allowed 30 °/s or more by the speed budget: its slots then sweep round at 8 m/s,
-faster than the separation layer's stopping distance allows between neighbours 15 m apart, and a frame
-catching up after a lag at that rate set the swarm fighting itself (the 30-minute soak came within 2.1 m)."""
+faster than the separation layer's stopping distance allows between neighbours 15 m apart."""
+MIN_ACCEL_SHARE = 0.1
+"""The angular acceleration limit never falls below this share of the accel budget (the frame always turns,
+slowly, whatever the master does)."""
 MIN_RATE_SHARE = 0.05
 """The rate limit never falls below this share of the hover rate limit. A master flying at the speed budget
 leaves nothing for the rotation: the formation then turns (almost) only where the master slows, as it does
@@ -92,11 +94,23 @@ class TurnLimits:
         left = (self.speed_budget_m_s - master_speed_m_s) / self.outer_radius_m
         return min(self.max_rate_cap_rad_s, max(MIN_RATE_SHARE * hover, left))
 
-    def max_accel_rad_s2(self, rate_rad_s: float) -> float:
-        """Angular acceleration limit: the tangential share of the accel budget the centripetal term leaves."""
+    def max_accel_rad_s2(self, rate_rad_s: float, master_accel_m_s2: float = 0.0) -> float:
+        """Angular acceleration limit: the tangential share of the accel budget that the master's own
+        horizontal acceleration and the rotation's centripetal term leave.
+
+        The outermost slot accelerates with the master *and* with the rotation, and the follower flying it
+        has one acceleration to give to both: a master braking out of a reversal at the airframe's limit
+        leaves the frame (almost) nothing to turn with, so the frame waits (at
+        :data:`MIN_ACCEL_SHARE` of the budget) instead of asking the outer followers for twice what they can
+        fly. (Without this, in the 30-minute soak — 5 followers on a 15 m circle, a master reversing at
+        7 m/s while yawing — a follower fell 14 m behind its slot and the master flew to within 2.1 m of
+        it; with it, the closest approach was 10.1 m, as with no governor at all.)"""
+        budget = max(
+            self.accel_budget_m_s2 - max(master_accel_m_s2, 0.0), MIN_ACCEL_SHARE * self.accel_budget_m_s2
+        )
         centripetal = rate_rad_s * rate_rad_s * self.outer_radius_m
-        tangential = math.sqrt(max(self.accel_budget_m_s2**2 - centripetal**2, 0.0))
-        return max(tangential, 0.1 * self.accel_budget_m_s2) / self.outer_radius_m
+        tangential = math.sqrt(max(budget**2 - centripetal**2, 0.0))
+        return max(tangential, MIN_ACCEL_SHARE * self.accel_budget_m_s2) / self.outer_radius_m
 
 
 def derived_turn_limits(
@@ -174,6 +188,7 @@ class FormationFrame:
         """How far the newest target is ahead of the frame (unwrapped, less than a lap)."""
         self._target_rad = 0.0
         self._master_speed_m_s = 0.0
+        self._master_accel_m_s2 = 0.0
         self._course_rad: float | None = None
 
     @property
@@ -203,17 +218,29 @@ class FormationFrame:
         heading_rate_rad_s: float,
         vel_n_m_s: float,
         vel_e_m_s: float,
+        acc_n_m_s2: float = 0.0,
+        acc_e_m_s2: float = 0.0,
     ) -> None:
-        """Take one accepted master packet (its own time, yaw, yaw rate and ground velocity).
+        """Take one accepted master packet (its own time, yaw, yaw rate, ground velocity and horizontal
+        acceleration: zeros when the packet carries none).
 
         Packets not newer than the last are ignored (the packet filter drops them before this anyway)."""
-        values = (master_time_s, heading_rad, heading_rate_rad_s, vel_n_m_s, vel_e_m_s)
+        values = (
+            master_time_s,
+            heading_rad,
+            heading_rate_rad_s,
+            vel_n_m_s,
+            vel_e_m_s,
+            acc_n_m_s2,
+            acc_e_m_s2,
+        )
         if not all(math.isfinite(v) for v in values):
             return
         if self._state is not None and master_time_s <= self._state.time_s:
             return
         target = self.target_heading_rad(heading_rad, vel_n_m_s, vel_e_m_s)
         self._master_speed_m_s = math.hypot(vel_n_m_s, vel_e_m_s)
+        self._master_accel_m_s2 = math.hypot(acc_n_m_s2, acc_e_m_s2)
         if self._state is None or not self.governed:
             rate = heading_rate_rad_s if self.limits is None and self.mode == "master" else 0.0
             self._state = FrameState(master_time_s, target, rate, 0.0)
@@ -260,7 +287,7 @@ class FormationFrame:
             else:
                 lead = target_lead
             max_rate = limits.max_rate_rad_s(self._master_speed_m_s)
-            max_accel = limits.max_accel_rad_s2(rate)
+            max_accel = limits.max_accel_rad_s2(rate, self._master_accel_m_s2)
             wanted = sqrt_controller(lead, self.gain_1_s, max_accel, h)
             wanted = min(max(wanted, -max_rate), max_rate)
             accel = min(max((wanted - rate) / h, -max_accel), max_accel)

@@ -56,6 +56,34 @@ def test_the_rate_limit_leaves_room_for_the_masters_own_speed() -> None:
     assert max(abs(s.rate_rad_s) for s in states) * R_M + 5.0 <= LIMITS.speed_budget_m_s + 1e-9
 
 
+def test_a_master_braking_at_the_limit_leaves_the_turn_little_acceleration() -> None:
+    """The outer slot accelerates with the master and with the rotation: the follower has one acceleration
+    for both. While the master brakes at the whole budget the frame turns at the floor share only, and it
+    catches up once the master has stopped accelerating."""
+    budget = LIMITS.accel_budget_m_s2
+    assert LIMITS.max_accel_rad_s2(0.0, budget) * R_M == pytest.approx(0.1 * budget)
+    assert LIMITS.max_accel_rad_s2(0.0, 0.5 * budget) * R_M == pytest.approx(0.5 * budget)
+    assert LIMITS.max_accel_rad_s2(0.0, -3.0) == LIMITS.max_accel_rad_s2(0.0)  # a norm: never negative
+
+    def turn(braking_s: float) -> list:
+        frame = FormationFrame("master", LIMITS)
+        out = []
+        for k in range(401):
+            t = 0.1 * k
+            acc = budget if 1.0 <= t < 1.0 + braking_s else 0.0
+            frame.update(t, 0.0 if t < 1.0 else math.pi / 2, 0.0, 0.0, 0.0, -acc, 0.0)
+            out.append((acc, frame.at(t)))
+        return out
+
+    braking, free = turn(5.0), turn(0.0)
+    for acc, state in braking:  # the slot's total tangential + master acceleration stays in the budget
+        assert acc + abs(state.accel_rad_s2) * R_M <= budget * 1.1 + 1e-9
+    heading_at_6s = next(abs(s.heading_rad) for a, s in braking if abs(s.time_s - 6.0) < 1e-9)
+    free_at_6s = next(abs(s.heading_rad) for a, s in free if abs(s.time_s - 6.0) < 1e-9)
+    assert heading_at_6s < 0.5 * free_at_6s
+    assert abs(angle_diff_rad(braking[-1][1].heading_rad, math.pi / 2)) < math.radians(0.5)
+
+
 def test_followers_agree_whatever_their_tick_times() -> None:
     """Two followers extrapolating at different instants between packets hold the same state at packets."""
     a, b = FormationFrame("master", LIMITS), FormationFrame("master", LIMITS)

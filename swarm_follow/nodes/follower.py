@@ -307,6 +307,7 @@ class FollowerNode:
             packet.heading_rate_rad_s,
             packet.vel_n_m_s,
             packet.vel_e_m_s,
+            *((packet.acc_n_m_s2, packet.acc_e_m_s2) if acc is not None else (0.0, 0.0)),
         )
 
     def frame_heading(self, estimate: estimation.MasterEstimate) -> formation_frame.FrameState:
