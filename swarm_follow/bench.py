@@ -22,8 +22,9 @@ is selected (mission ``upv_followme``, loss 0, no latency, the "fine" period 0.1
     D  laws × network conditions      at the fine period
     E  prediction-time sweeps         predict, velocity, pid × T (PREDICTION_SWEEPS_S), thesis period, ``none``
     F  missions                       the default law, 3 followers, fine period (the per-mission target)
-    G  formation frames               F again with the governed frame (turn rate auto) on the master's heading
-                                      and on its course (track), and north-up (fixed), beside F's ungoverned frame
+    G  formation frames               F again with the ungoverned frame (turn rate inf, the thesis' slots),
+                                      the frame on the course (track) and north-up (fixed), beside F's governed
+                                      master heading
 
 Every block uses ``followers`` followers (default 1) except F and G. Duplicates are flown once. With all defaults
 this is 95 flights: 67 of 1 follower (15 of them the sweeps) and 28 of 3 followers; about 30 min on this
@@ -189,17 +190,17 @@ class FlightSpec:
     spacing_m: float = SPACING_M
     formation_heading: str = "master"
     """What the formation frame follows (master, track, fixed)."""
-    formation_turn_rate_deg_s: float | None = math.inf
-    """The frame's turn-rate limit (inf: ungoverned, the default; None: derived from the caps, governed)."""
+    formation_turn_rate_deg_s: float | None = None
+    """The frame's turn-rate limit (None: derived from the caps, governed, the default; inf: ungoverned)."""
 
     @property
     def frame_text(self) -> str:
         """The formation frame when not the default (governed master heading), for ids and tables."""
         parts = [] if self.formation_heading == "master" else [self.formation_heading]
         rate = self.formation_turn_rate_deg_s
-        if rate is None:
-            parts.append("governed")
-        elif rate != math.inf:
+        if rate == math.inf:
+            parts.append("ungoverned")
+        elif rate is not None:
             parts.append(f"turn{_fmt_num(rate)}")
         return "+".join(parts)
 
@@ -448,7 +449,7 @@ def build_matrix(
         n: int = followers,
         params: Mapping[str, float] | None = None,
         heading: str = "master",
-        turn_rate_deg_s: float | None = math.inf,
+        turn_rate_deg_s: float | None = None,
     ) -> None:
         if e is None or e not in allowed_estimators(c, es):
             return
@@ -525,7 +526,7 @@ def build_matrix(
         for m in ms:
             add(law, primary_estimator(law, es), m, fine, n=max(MISSION_FOLLOWERS, followers))
         for m in ms:  # G: the formation frame's other headings, and the ungoverned frame beside the governed
-            for heading, rate in (("master", None), ("track", None), ("fixed", math.inf)):
+            for heading, rate in (("master", math.inf), ("track", None), ("fixed", None)):
                 add(law, primary_estimator(law, es), m, fine, n=max(MISSION_FOLLOWERS, followers),
                     heading=heading, turn_rate_deg_s=rate)  # fmt: skip
     return list(out.values())
@@ -1070,7 +1071,7 @@ def _frame_suffix(rate: Any) -> str:
     """How a bench row's frame turned: governed (auto, logged NaN), ungoverned (inf), or a fixed cap."""
     if isinstance(rate, float) and math.isnan(rate):
         return ", governed"
-    return "" if rate == math.inf else f", turn ≤ {rate:g}°/s"
+    return ", ungoverned" if rate == math.inf else f", turn ≤ {rate:g}°/s"
 
 
 def mission_report(rows: pd.DataFrame, followers: int = MISSION_FOLLOWERS) -> pd.DataFrame:

@@ -62,8 +62,8 @@ FormationHeading = Annotated[
 FormationTurnRate = Annotated[
     str,
     typer.Option(
-        help="Turn-rate limit of the formation, deg/s: inf (default) none, the slots swing with the master's "
-        "heading at once; auto derives it from the outermost slot and the followers' caps; or a number."
+        help="Turn-rate limit of the formation, deg/s: auto (default) derives it from the outermost slot and "
+        "the followers' caps; inf: none, the slots swing with the master's heading at once; or a number."
     ),
 ]
 MasterTimeout = Annotated[
@@ -266,7 +266,7 @@ def run(
     max_speed: MaxSpeed = 12.0,
     landing_spacing: LandingSpacing = 8.0,
     formation_heading: FormationHeading = "master",
-    formation_turn_rate: FormationTurnRate = "inf",
+    formation_turn_rate: FormationTurnRate = "auto",
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
     sim_param: SimParams = None,
@@ -419,7 +419,7 @@ def node_follower(
     max_speed: MaxSpeed = 12.0,
     landing_spacing: LandingSpacing = 8.0,
     formation_heading: FormationHeading = "master",
-    formation_turn_rate: FormationTurnRate = "inf",
+    formation_turn_rate: FormationTurnRate = "auto",
     controller_param: LawParams = None,
     estimator_param: EstimatorParams = None,
     takeoff_alt: Annotated[float, typer.Option(help="Take-off altitude, m.")] = 20.0,

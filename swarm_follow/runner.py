@@ -155,8 +155,8 @@ class RunSettings:
     """Spacing of the landing formation (the followers' ``landing_spacing_m``)."""
     formation_heading: str = "master"
     """What the formation frame follows (master, track, fixed: the followers' ``formation_heading``)."""
-    formation_turn_rate_deg_s: float | None = math.inf
-    """The formation frame's turn-rate limit (inf, the default: no governor; None: derived, ``auto``)."""
+    formation_turn_rate_deg_s: float | None = None
+    """The formation frame's turn-rate limit (None, the default: derived, ``auto``; inf: no governor)."""
     sim_params: dict[str, float] = field(default_factory=dict)
     """Embedded simulator parameters NAME=VALUE for every vehicle (its ArduCopter ones and its ``SIM_*``
     switches, e.g. ``SIM_YAW_TILT 0`` and ``SIM_BODY_RATES 0`` for an ideal attitude)."""

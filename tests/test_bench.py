@@ -56,10 +56,10 @@ def test_default_matrix_is_pruned_and_follows_the_documented_blocks() -> None:
 
     assert {s.mission for s in three} == set(missions.shipped_missions())
     assert {s.controller for s in three} == {"ffpid"}
-    # block G: each mission again with the governed frame (master heading and course) and north-up
+    # block G: each mission again ungoverned, with the frame on the course, and north-up
     frames = {(s.mission, s.formation_heading, s.formation_turn_rate_deg_s) for s in three}
     for mission in missions.shipped_missions():
-        for frame in (("master", math.inf), ("master", None), ("track", None), ("fixed", math.inf)):
+        for frame in (("master", None), ("master", math.inf), ("track", None), ("fixed", None)):
             assert (mission, *frame) in frames
     assert len({s.flight_id for s in three}) == 4 * len(missions.shipped_missions())
 

@@ -30,8 +30,6 @@ def _track(path: Path, rows: list[tuple[float, float, float, float]]) -> str:
 
 
 def _fly(mission: str, followers: int, spacing_m: float = 50.0, **kw: object) -> runner.VirtualResult:
-    """Fly with the governed frame (``--formation-turn-rate auto``) unless told otherwise."""
-    kw.setdefault("formation_turn_rate_deg_s", None)
     settings = runner.RunSettings(followers=followers, spacing_m=spacing_m, mission=mission, live=False, **kw)  # type: ignore[arg-type]
     result = runner.fly_virtual(settings)
     assert result.exit_codes and all(code == 0 for code in result.exit_codes.values()), result.exit_codes

@@ -87,9 +87,10 @@ class FollowerConfig:
     ready_timeout_s: float = 120.0
     formation_heading: str = "master"
     """What the formation frame follows: the master's yaw, its course (``track``) or north (``fixed``)."""
-    formation_turn_rate_deg_s: float | None = math.inf
-    """Turn-rate limit of the formation frame: ``inf`` (the default) no governor, the slots rotating with
-    the master's heading at once; None derives the limit from the outermost slot and the caps (``auto``)."""
+    formation_turn_rate_deg_s: float | None = None
+    """Turn-rate limit of the formation frame: None (the default, ``auto``) derives the limit from the
+    outermost slot and the caps; ``inf`` disables the governor (the slots rotate with the master's heading at
+    once, as the thesis and ArduSim fly)."""
     safety: safety.SafetyConfig = field(default_factory=lambda: safety.SafetyConfig())
     """Separation, speed/acceleration caps, altitude floor and geofence."""
     plausibility: PlausibilityLimits = field(default_factory=PlausibilityLimits)
