@@ -112,7 +112,7 @@ async def test_arm_takeoff_all_then_land_all_lands_every_vehicle(tmp_path: Path)
     async with app.run_test(size=SIZE) as pilot:
         await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
         await confirm(pilot, "l", "n")  # a refused confirmation sends nothing
-        assert "land: cancelled" in app.events[-1]
+        assert "land: cancelled" in app.station.events[-1]
         await confirm(pilot, "a")
         await wait_until(
             pilot, lambda: all(world.truth(i).down_m < -2.7 for i in range(3)), 20.0, "take-off to 3 m"
@@ -146,7 +146,7 @@ async def test_lost_vehicle_row_turns_stale_within_its_timeout(tmp_path: Path) -
         assert took_s <= 1.5 + 0.5
         assert not cell(app, 0, "link").startswith("STALE")
         assert not cell(app, 2, "link").startswith("STALE")
-        assert any("sysid 2: link closed" in e for e in app.events)
+        assert any("sysid 2: link closed" in e for e in app.station.events)
 
 
 async def test_refused_arm_shows_the_refusal(tmp_path: Path) -> None:
@@ -163,7 +163,7 @@ async def test_refused_arm_shows_the_refusal(tmp_path: Path) -> None:
                 result
             )
             assert not world.truth(i).armed
-        assert any("refused" in e for e in app.events)
+        assert any("refused" in e for e in app.station.events)
 
 
 async def test_emergency_stop_needs_the_typed_word(tmp_path: Path) -> None:
@@ -194,7 +194,7 @@ async def test_quit_asks_while_armed_and_leaves_vehicles_alone(tmp_path: Path) -
         await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
         await confirm(pilot, "a")
         await wait_until(pilot, lambda: all(world.truth(i).down_m < -2.7 for i in range(2)), 20.0, "airborne")
-        await wait_until(pilot, app.any_armed, 2.0, "armed seen")
+        await wait_until(pilot, app.station.any_armed, 2.0, "armed seen")
         await confirm(pilot, "q", "n")
         assert app.is_running
         await confirm(pilot, "q", "y")
@@ -261,19 +261,19 @@ async def test_broadcast_roles_slots_packet_loss_and_slot_error(tmp_path: Path) 
             assert cell(app, 0, "role") == "master"
             await pilot.pause(2.5)
             now_s = asyncio.get_running_loop().time()
-            master_stats = app.senders[1].stats
+            master_stats = app.station.senders[1].stats
             loss = master_stats.loss(now_s)
             assert loss is not None and loss == pytest.approx(0.2, abs=0.07)
             window_s = master_stats.window_s
             sent_in_window = [t for t in master_sent_s if now_s - window_s <= t <= now_s]
             span_s = min(window_s, now_s - master_sent_s[0])
             assert master_stats.rate_hz(now_s) == pytest.approx(len(sent_in_window) / span_s, rel=0.3)
-            lines = "\n".join(app.health_lines(now_s))
+            lines = "\n".join(app.station.health_lines(now_s))
             assert re.search(r"master 1: [\d.]+ Hz, loss (1[5-9]|2[0-7])\.\d %", lines), lines
             assert re.search(r"follower 2 slot 0: [\d.]+ Hz, loss 0\.0 %, IN_SLOT", lines), lines
             # linear N=2: slot 0 is 50 m left (west) of the master; vehicle 2 stands 5 m east of vehicle 1
             assert float(cell(app, 1, "slot_err")) == pytest.approx(55.0, abs=0.5)
-            plan = app.plan_marks()[0]
+            plan = app.station.plan_marks()[0]
             slot = [m for m in plan if m.char == "+"]
             assert len(slot) == 1 and slot[0].east_m == pytest.approx(-50.0, abs=0.5)
             stop.set()
@@ -290,7 +290,7 @@ async def test_project_log_records_go_to_the_event_log_not_stderr(
         async with app.run_test(size=SIZE) as pilot:
             logging.getLogger("swarm_follow.nodes.test").warning("follower 9 lost the master")
             await pilot.pause(0.1)
-    assert any("warning: follower 9 lost the master" in e for e in app.events)
+    assert any("warning: follower 9 lost the master" in e for e in app.station.events)
     assert "follower 9" in (tmp_path / EVENT_LOG_NAME).read_text()
     assert "follower 9" not in capsys.readouterr().err
     assert logging.getLogger("swarm_follow").propagate  # restored
@@ -362,15 +362,15 @@ async def test_a_sysid_heard_as_master_and_follower_is_flagged_in_its_row_health
 
     async with app.run_test(size=SIZE) as pilot:
         await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
-        app.on_packet(packet(wire.Role.MASTER, 1), 0.0)
-        app.on_packet(packet(wire.Role.MASTER, 2), 0.1)
-        assert app.sysid_collisions == set()
-        app.on_packet(packet(wire.Role.FOLLOWER, 7), 0.2)
-        app.on_packet(packet(wire.Role.FOLLOWER, 8), 0.3)
+        app.station.on_packet(packet(wire.Role.MASTER, 1), 0.0)
+        app.station.on_packet(packet(wire.Role.MASTER, 2), 0.1)
+        assert app.station.sysid_collisions == set()
+        app.station.on_packet(packet(wire.Role.FOLLOWER, 7), 0.2)
+        app.station.on_packet(packet(wire.Role.FOLLOWER, 8), 0.3)
         await wait_until(
             pilot, lambda: "SYSID COLLISION" in cell(app, 0, "role"), 5.0, "collision in the row"
         )
-        assert app.sysid_collisions == {1}
-        assert sum("SYSID COLLISION" in e for e in app.events) == 1  # reported once
-        assert any("SYSID COLLISION" in line and "1" in line for line in app.health_lines(0.5))
+        assert app.station.sysid_collisions == {1}
+        assert sum("SYSID COLLISION" in e for e in app.station.events) == 1  # reported once
+        assert any("SYSID COLLISION" in line and "1" in line for line in app.station.health_lines(0.5))
         assert "SYSID COLLISION" not in cell(app, 1, "role")

@@ -85,7 +85,7 @@ async def test_second_gcs_receives_every_heartbeat_and_commands_go_back(tmp_path
             assert world.truth(0).mode != 17 and world.truth(1).mode != 17
             forwarder = app.forwarder
             assert forwarder is not None and forwarder.packets_out > 0 and forwarder.packets_in >= 2
-            assert any("forwarding MAVLink to udpout:127.0.0.1:" in e for e in app.events)
+            assert any("forwarding MAVLink to udpout:127.0.0.1:" in e for e in app.station.events)
     finally:
         client.close()
 

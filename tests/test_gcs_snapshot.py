@@ -101,7 +101,7 @@ async def test_real_swarm_on_screen(tmp_path: Path) -> None:
         swarm = asyncio.create_task(fly_swarm(world, broadcast))
         try:
             await _wait(
-                lambda: sum(1 for s in app.senders.values() if s.packet.flags & 8) == 3,
+                lambda: sum(1 for s in app.station.senders.values() if s.packet.flags & 8) == 3,
                 90.0,
                 "3 followers IN_SLOT",
             )
@@ -109,7 +109,7 @@ async def test_real_swarm_on_screen(tmp_path: Path) -> None:
             await pilot.pause(0.2)
             svg = app.export_screenshot()
             now_s = asyncio.get_running_loop().time()
-            rms = app.formation_rms.rms(now_s)
+            rms = app.station.formation_rms.rms(now_s)
         finally:
             swarm.cancel()
             with pytest.raises(asyncio.CancelledError):

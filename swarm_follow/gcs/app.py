@@ -21,21 +21,18 @@ and the copters fall). The same on the selected row only: ``A``, ``F``, ``S``, `
 ``q`` quits (asking first while any vehicle is armed). Quitting only closes the links: no vehicle is sent
 anything, whatever it was doing it keeps doing (with ``--sim`` the embedded simulator ends with the app).
 
-The data model is the :class:`~swarm_follow.mavlink.vehicle.Vehicle` of each link (its latest messages),
-the broadcast packets (:class:`GcsApp` keeps the latest per sysid and a :class:`~swarm_follow.gcs.model.SeqStats`),
-and the loop clock; the screen is redrawn every ``refresh_period_s``.
+The state (vehicles, broadcast senders, events, and what each panel shows) is
+:class:`~swarm_follow.gcs.state.GcsState`, which needs no textual; this module is the view and the I/O tasks
+that feed it: the screen is redrawn from it every ``refresh_period_s``.
 """
 
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import logging
-import math
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import IO, Any, ClassVar
 
@@ -49,105 +46,18 @@ from textual.widgets import DataTable, Footer, Input, RichLog, Static
 from swarm_follow import transport, wire
 from swarm_follow.gcs import commands
 from swarm_follow.gcs.forward import MavlinkForwarder, check_forward_spec
-from swarm_follow.gcs.model import (
-    FormationSpec,
-    PlanMark,
-    RmsWindow,
-    SeqStats,
-    link_level,
-    render_plan,
-)
-from swarm_follow.geo import LocalFrame
+from swarm_follow.gcs.model import render_plan
+from swarm_follow.gcs.state import COLUMNS, Cell, GcsSettings, GcsState, VehicleState
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.mavlink.connstr import open_connection, parse_connection
 from swarm_follow.mavlink.vehicle import Vehicle, VehicleError
 from swarm_follow.runlog import RunFolder
 from swarm_follow.sim.world import SimConfig, SimWorld
 
-__all__ = ["EVENT_LOG_NAME", "GcsApp", "GcsSettings", "run_gcs"]
+__all__ = ["COLUMNS", "EVENT_LOG_NAME", "GcsApp", "GcsSettings", "run_gcs"]
 
 EVENT_LOG_NAME = "gcs_events.log"
 """The event log's file name in the run folder."""
-
-COLUMNS: tuple[tuple[str, str], ...] = (
-    ("sysid", "sysid"),
-    ("role", "role"),
-    ("mode", "mode"),
-    ("armed", "armed"),
-    ("gps", "GPS"),
-    ("battery", "bat %"),
-    ("alt", "alt m"),
-    ("speed", "gs m/s"),
-    ("slot_err", "slot err m"),
-    ("link", "link"),
-    ("result", "last command"),
-    ("status", "STATUSTEXT"),
-)
-_FIX_NAMES = {0: "none", 1: "none", 2: "2D", 3: "3D", 4: "DGPS", 5: "RTKfl", 6: "RTK"}
-_LEVEL_STYLE = {"ok": "green", "amber": "bold yellow", "red": "bold red"}
-
-
-@dataclass(frozen=True)
-class GcsSettings:
-    """How the ground station behaves (validated on construction: ``ValueError`` with one clear line)."""
-
-    formation: str = "linear"
-    spacing_m: float = 50.0
-    n_uavs: int | None = None
-    """Formation size, master included (``None``: the number of connections)."""
-    master_sysid: int | None = None
-    """The master's sysid when no broadcast says so."""
-    takeoff_alt_m: float = 10.0
-    amber_after_s: float = 2.0
-    """Heartbeat age at which a link turns amber."""
-    stale_after_s: float = 5.0
-    """Heartbeat age at which a link turns red and its row is marked STALE."""
-    stream_rate_hz: float = 5.0
-    refresh_period_s: float = 0.25
-    command_timeout_s: float = 15.0
-    trail_points: int = 60
-    key: bytes | None = None
-    """Pre-shared key of the swarm's broadcast (tagged packets are verified with it)."""
-    reconnect_period_s: float = 3.0
-
-    def __post_init__(self) -> None:
-        FormationSpec(self.formation, self.spacing_m, max(self.n_uavs or 2, 2))  # validates the name/spacing
-        if self.n_uavs is not None and self.n_uavs < 2:
-            raise ValueError(f"formation size must be at least 2 UAVs, got {self.n_uavs}")
-        if self.master_sysid is not None and not 1 <= self.master_sysid <= 255:
-            raise ValueError(f"master sysid must be 1..255, got {self.master_sysid}")
-        for name in ("takeoff_alt_m", "amber_after_s", "stale_after_s", "stream_rate_hz", "refresh_period_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if self.stale_after_s <= self.amber_after_s:
-            raise ValueError(
-                f"stale_after_s ({self.stale_after_s:g}) must exceed amber_after_s ({self.amber_after_s:g})"
-            )
-
-
-@dataclass
-class VehicleState:
-    """What the ground station keeps about one connection."""
-
-    index: int
-    label: str
-    """The connection string (or ``sim:i``)."""
-    vehicle: Vehicle | None = None
-    trail_ned_m: collections.deque[tuple[float, float]] = field(
-        default_factory=lambda: collections.deque(maxlen=60)
-    )
-    result: str = ""
-    result_ok: bool | None = None
-    slot_error_m: float | None = None
-
-
-@dataclass
-class SenderState:
-    """The latest broadcast packet of one sysid and its sequence statistics."""
-
-    packet: wire.StatePacket
-    stats: SeqStats
 
 
 # ----------------------------------------------------------------------------------------------- screens
@@ -249,36 +159,31 @@ class GcsApp(App[int]):
         super().__init__()
         if not connections:
             raise ValueError("no vehicles: give at least one --connect CONN, or --sim N")
-        self.settings = settings or GcsSettings()
         self.connections = list(connections)
+        self.station = GcsState(
+            [
+                labels[i] if labels else (c if isinstance(c, str) else f"stream:{i}")
+                for i, c in enumerate(self.connections)
+            ],
+            settings,
+            broadcast=broadcast,
+            forward=forward,
+        )
+        """What the screen shows (vehicles, senders, events); the view only draws it."""
+        self.settings = self.station.settings
+        self.states = self.station.states
         self.world = world
         """The embedded simulator run by the app (``--sim``), else ``None``."""
         self.broadcast = broadcast
         self.forward_specs = list(forward)
-        self.states = [
-            VehicleState(
-                i,
-                labels[i] if labels else (c if isinstance(c, str) else f"stream:{i}"),
-                trail_ned_m=collections.deque(maxlen=self.settings.trail_points),
-            )
-            for i, c in enumerate(self.connections)
-        ]
-        self.senders: dict[int, SenderState] = {}
-        self.bad_broadcast_packets = 0
-        self.sysid_collisions: set[int] = set()
-        """Sysids heard in both roles on the broadcast."""
-        self.formation_rms = RmsWindow(10.0)
         self.forwarder: MavlinkForwarder | None = None
-        self.frame: LocalFrame | None = None
-        self.events: list[str] = []
-        """Every event-log line (also in the widget and the file)."""
         self.run_folder = RunFolder(log_dir) if log_dir is not None else None
         self._event_file: IO[str] | None = None
         self._table: DataTable[Any] | None = None
         self._plan: Static | None = None
         self._health: Static | None = None
         self._events_widget: RichLog | None = None
-        self._shown_cells: dict[tuple[int, str], str | Text] = {}
+        self._shown_cells: dict[tuple[int, str], Cell] = {}
         self._shown_texts: dict[str, Text] = {}
 
     # ------------------------------------------------------------------------------------------ layout
@@ -293,6 +198,7 @@ class GcsApp(App[int]):
     def on_mount(self) -> None:
         if self.run_folder is not None:
             self._event_file = self.run_folder.path(EVENT_LOG_NAME).open("a", encoding="utf-8", buffering=1)
+        self.station.event_sinks.append(self._show_event)
         self._table = table = self.query_one("#table", DataTable)
         self._plan = plan = self.query_one("#plan", Static)
         self._health = health = self.query_one("#health", Static)
@@ -308,6 +214,7 @@ class GcsApp(App[int]):
             self.run_worker(self.world.run(), name="sim", exit_on_error=False)
         if self.forward_specs:
             self.forwarder = MavlinkForwarder([])  # outputs are opened by the task; links attach as they come
+            self.station.forwarder = self.forwarder
             self.run_worker(self._forward_task(self.forwarder), name="forward", exit_on_error=False)
         for state in self.states:
             self.run_worker(self._vehicle_task(state), name=f"vehicle-{state.index}", exit_on_error=False)
@@ -318,6 +225,8 @@ class GcsApp(App[int]):
         self.log_event(f"ground station up: {len(self.states)} connection(s); event log in {where}")
 
     def on_unmount(self) -> None:
+        with contextlib.suppress(ValueError):
+            self.station.event_sinks.remove(self._show_event)
         if self._event_file is not None:
             self._event_file.close()
             self._event_file = None
@@ -326,10 +235,10 @@ class GcsApp(App[int]):
 
     # ------------------------------------------------------------------------------------------ events
     def log_event(self, text: str) -> None:
-        """Add a line to the event log (widget and file), stamped with the wall-clock time (UTC)."""
-        stamp = datetime.now(UTC)
-        line = f"{stamp:%H:%M:%S} {text}"
-        self.events.append(line)
+        """Add a line to the event log (the state's; shown in the widget, appended to the file)."""
+        self.station.log_event(text)
+
+    def _show_event(self, stamp: datetime, line: str, text: str) -> None:
         if self._events_widget is not None:
             self._events_widget.write(line)
         if self._event_file is not None:
@@ -392,26 +301,11 @@ class GcsApp(App[int]):
                 try:
                     packet = wire.decode(datagram.data, self.settings.key, require_tag=False)
                 except wire.WireError:
-                    self.bad_broadcast_packets += 1
+                    self.station.bad_broadcast_packets += 1
                     continue
-                self.on_packet(packet, datagram.recv_time_s)
+                self.station.on_packet(packet, datagram.recv_time_s)
         finally:
             subscriber.close()
-
-    def on_packet(self, packet: wire.StatePacket, recv_time_s: float) -> None:
-        """Take one decoded broadcast packet (role, slot, flags, sequence statistics of its sender)."""
-        sender = self.senders.get(packet.sysid)
-        if sender is None:
-            sender = self.senders[packet.sysid] = SenderState(packet, SeqStats(5.0))
-            self.log_event(f"broadcast: heard {packet.role.name.lower()} sysid {packet.sysid}")
-        elif sender.packet.role != packet.role and packet.sysid not in self.sysid_collisions:
-            self.sysid_collisions.add(packet.sysid)
-            self.log_event(
-                f"SYSID COLLISION: sysid {packet.sysid} is heard as both master and follower (two vehicles "
-                "share one MAV_SYSID)"
-            )
-        sender.packet = packet
-        sender.stats.add(packet.seq, recv_time_s)
 
     async def _forward_task(self, forwarder: MavlinkForwarder) -> None:
         for spec in self.forward_specs:
@@ -426,174 +320,29 @@ class GcsApp(App[int]):
     def _now_s(self) -> float:
         return asyncio.get_running_loop().time()
 
-    def role_of(self, sysid: int | None) -> tuple[str, int | None]:
-        """(``master``/``follower``/``?``, slot index) of a sysid, from its broadcast or the settings."""
-        if sysid is None:
-            return "?", None
-        sender = self.senders.get(sysid)
-        if sender is not None:
-            slot = None if sender.packet.slot_index == wire.SLOT_NONE else sender.packet.slot_index
-            return ("master" if sender.packet.role == wire.Role.MASTER else "follower"), slot
-        if self.settings.master_sysid == sysid:
-            return "master", None
-        return "?", None
-
-    def master_state(self) -> VehicleState | None:
-        """The connection of the master (by broadcast role, else ``master_sysid``)."""
-        for state in self.states:
-            if state.vehicle is not None and self.role_of(state.vehicle.system_id)[0] == "master":
-                return state
-        return None
-
-    def _ned(self, vehicle: Vehicle) -> tuple[float, float] | None:
-        pos = vehicle.position
-        if pos is None:
-            return None
-        if self.frame is None:
-            self.frame = LocalFrame(pos.lat_deg, pos.lon_deg, 0.0)
-        north_m, east_m, _ = self.frame.to_ned(pos.lat_deg, pos.lon_deg, 0.0)
-        return north_m, east_m
-
-    def formation_spec(self) -> FormationSpec | None:
-        n_uavs = self.settings.n_uavs or len(self.states)
-        if n_uavs < 2:
-            return None
-        return FormationSpec(self.settings.formation, self.settings.spacing_m, n_uavs)
-
-    def slot_target_ned(self, slot: int) -> tuple[float, float] | None:
-        """Where slot ``slot`` is now, from the master's telemetry (``None`` when unknown)."""
-        master = self.master_state()
-        spec = self.formation_spec()
-        if master is None or master.vehicle is None or spec is None:
-            return None
-        pos = master.vehicle.position
-        ned = self._ned(master.vehicle)
-        if pos is None or ned is None or not math.isfinite(pos.heading_rad):
-            return None
-        try:
-            return spec.slot_ned_m(slot, ned[0], ned[1], pos.heading_rad)
-        except ValueError:
-            return None
-
-    def _update_model(self, now_s: float) -> None:
-        for state in self.states:
-            vehicle = state.vehicle
-            state.slot_error_m = None
-            if vehicle is None:
-                continue
-            ned = self._ned(vehicle)
-            if ned is not None and (not state.trail_ned_m or state.trail_ned_m[-1] != ned):
-                state.trail_ned_m.append(ned)
-            role, slot = self.role_of(vehicle.system_id)
-            if (
-                role == "follower"
-                and slot is not None
-                and ned is not None
-                and vehicle.link.heartbeat_age_s < (self.settings.stale_after_s)
-            ):
-                target = self.slot_target_ned(slot)
-                if target is not None:
-                    state.slot_error_m = math.hypot(ned[0] - target[0], ned[1] - target[1])
-                    if vehicle.armed:
-                        self.formation_rms.add(now_s, state.slot_error_m)
-
     # -------------------------------------------------------------------------------------------- view
     def refresh_view(self) -> None:
         """Recompute the model and redraw table, plan and health (called every ``refresh_period_s``)."""
         now_s = self._now_s()
-        self._update_model(now_s)
+        self.station.update(now_s)
         self._refresh_table()
         self._refresh_plan()
         self._refresh_health(now_s)
 
     def row_cells(self, state: VehicleState) -> dict[str, str | Text]:
         """The table cells of one connection (plain strings or styled rich text)."""
-        v = state.vehicle
-        cells: dict[str, str | Text] = {key: "—" for key, _ in COLUMNS}
-        if state.result:
-            style = "green" if state.result_ok else "bold red"
-            cells["result"] = Text(state.result[:90], style=style)
-        if v is None or v.system_id is None:
-            cells["link"] = Text("connecting", style="yellow")
-            return cells
-        age_s = v.heartbeat_age_s
-        level = link_level(age_s, self.settings.amber_after_s, self.settings.stale_after_s)
-        cells["sysid"] = str(v.system_id)
-        role, slot = self.role_of(v.system_id)
-        cells["role"] = f"{role} {slot}" if slot is not None else role
-        sender = self.senders.get(v.system_id)
-        if sender is not None and sender.packet.flags & wire.Flags.HOLDING:
-            cells["role"] = Text(f"{cells['role']} HOLD", style="bold yellow")
-        if v.system_id in self.sysid_collisions:
-            cells["role"] = Text(f"{cells['role']} SYSID COLLISION", style="bold red")
-        cells["mode"] = v.mode_name or "—"
-        cells["armed"] = Text("ARMED", style="bold red") if v.armed else Text("disarmed", style="green")
-        sats = v.satellites
-        cells["gps"] = (
-            f"{_FIX_NAMES.get(v.gps_fix_type, str(v.gps_fix_type))}/{sats if sats is not None else '?'}"
-        )
-        battery = v.battery_pct
-        cells["battery"] = f"{battery:.0f}" if battery is not None else "—"
-        pos = v.position
-        if pos is not None:
-            cells["alt"] = f"{pos.alt_rel_m:.1f}"
-            cells["speed"] = f"{math.hypot(pos.vel_n_m_s, pos.vel_e_m_s):.1f}"
-        if state.slot_error_m is not None:
-            cells["slot_err"] = f"{state.slot_error_m:.1f}"
-        age_text = f"{age_s:.1f}s" if math.isfinite(age_s) else "never"
-        cells["link"] = Text(f"STALE {age_text}" if level == "red" else age_text, style=_LEVEL_STYLE[level])
-        text = v.last_statustext
-        if text:
-            cells["status"] = text[:50]
-        return cells
+        return {key: _render(cell) for key, cell in self.station.row_cells(state).items()}
 
     def _refresh_table(self) -> None:
         table = self._table
         if table is None:
             return
         for state in self.states:
-            for key, value in self.row_cells(state).items():
+            for key, cell in self.station.row_cells(state).items():
                 shown = self._shown_cells.get((state.index, key))
-                if shown is None or shown != value:  # only changed cells: redraws cost CPU over SSH
-                    self._shown_cells[(state.index, key)] = value
-                    table.update_cell(str(state.index), key, value, update_width=True)
-
-    def plan_marks(self) -> tuple[list[PlanMark], tuple[float, float]]:
-        """Everything the plan view draws (trails, then slots, then vehicles) and its centre (north, east)."""
-        marks: list[PlanMark] = []
-        vehicles: list[PlanMark] = []
-        centre: tuple[float, float] | None = None
-        master = self.master_state()
-        for state in self.states:
-            v = state.vehicle
-            if v is None:
-                continue
-            for north_m, east_m in list(state.trail_ned_m)[:-1]:
-                marks.append(PlanMark(north_m, east_m, "·", "dim", fit=False))
-            ned = self._ned(v)
-            if ned is None:
-                continue
-            role, slot = self.role_of(v.system_id)
-            stale = v.heartbeat_age_s >= self.settings.stale_after_s
-            if role == "master":
-                vehicles.append(PlanMark(ned[0], ned[1], "M", "bold red" if stale else "bold cyan"))
-                if state is master:
-                    centre = ned
-            else:
-                char = str((v.system_id or 0) % 10)
-                vehicles.append(PlanMark(ned[0], ned[1], char, "bold red" if stale else "bold green"))
-                if slot is not None:
-                    target = self.slot_target_ned(slot)
-                    if target is not None:
-                        marks.append(PlanMark(target[0], target[1], "+", "yellow"))
-        if centre is None:
-            points = [(m.north_m, m.east_m) for m in vehicles]
-            centre = (
-                (sum(p[0] for p in points) / len(points), sum(p[1] for p in points) / len(points))
-                if points
-                else (0.0, 0.0)
-            )
-        return marks + vehicles, centre
+                if shown is None or shown != cell:  # only changed cells: redraws cost CPU over SSH
+                    self._shown_cells[(state.index, key)] = cell
+                    table.update_cell(str(state.index), key, _render(cell), update_width=True)
 
     def _refresh_plan(self) -> None:
         plan = self._plan
@@ -601,7 +350,7 @@ class GcsApp(App[int]):
             return
         width = max(plan.content_size.width, 10)
         height = max(plan.content_size.height - 1, 5)
-        marks, centre = self.plan_marks()
+        marks, centre = self.station.plan_marks()
         raster = render_plan(marks, width, height, centre_north_m=centre[0], centre_east_m=centre[1])
         bar_cols = 10
         text = Text(f"N↑  |{'-' * (bar_cols - 2)}| = {bar_cols * raster.m_per_col:g} m   ", style="bold")
@@ -622,75 +371,16 @@ class GcsApp(App[int]):
             self._shown_texts["plan"] = text
             plan.update(text)
 
-    def health_lines(self, now_s: float) -> list[str]:
-        """The swarm-health panel as lines of text."""
-        lines: list[str] = []
-        if self.broadcast is None and not self.senders:
-            lines.append("no --broadcast: roles, slots and packet rates unknown")
-        else:
-            lines.append(f"broadcast {self.broadcast or ''} (as heard at this GCS):")
-            if not self.senders:
-                lines.append("  nothing heard yet")
-            for sysid in sorted(self.senders, key=lambda s: (self.senders[s].packet.role, s)):
-                sender = self.senders[sysid]
-                packet, stats = sender.packet, sender.stats
-                loss = stats.loss(now_s)
-                loss_text = f"{100.0 * loss:.1f} %" if loss is not None else "—"
-                flags = [
-                    f.name
-                    for f in (wire.Flags.IN_SLOT, wire.Flags.HOLDING, wire.Flags.LANDING)
-                    if packet.flags & f
-                ]
-                role = packet.role.name.lower()
-                slot = "" if packet.slot_index == wire.SLOT_NONE else f" slot {packet.slot_index}"
-                lines.append(
-                    f"  {role} {sysid}{slot}: {stats.rate_hz(now_s):.1f} Hz, loss {loss_text}"
-                    + (f", {' '.join(str(f) for f in flags)}" if flags else "")
-                )
-                if packet.role == wire.Role.FOLLOWER:
-                    seen = "—" if packet.rx_loss_pct == wire.RX_LOSS_UNKNOWN else f"{packet.rx_loss_pct} %"
-                    lines.append(f"    hears the master at {packet.rx_rate_hz} Hz, loss {seen}")
-            if self.bad_broadcast_packets:
-                lines.append(f"  rejected packets: {self.bad_broadcast_packets}")
-            if self.sysid_collisions:
-                sysids = ", ".join(str(s) for s in sorted(self.sysid_collisions))
-                lines.append(f"  SYSID COLLISION (master and follower share): {sysids}")
-        rms = self.formation_rms.rms(now_s)
-        count = self.formation_rms.count(now_s)
-        lines.append(
-            f"formation RMS slot error (10 s): {rms:.2f} m over {count} samples"
-            if rms is not None
-            else "formation RMS slot error (10 s): —"
-        )
-        if self.forwarder is not None:
-            lines.append(
-                f"forward {', '.join(self.forward_specs)}: {self.forwarder.packets_out} out, "
-                f"{self.forwarder.packets_in} in"
-            )
-        return lines
-
     def _refresh_health(self, now_s: float) -> None:
-        text = Text("\n".join(self.health_lines(now_s)))
+        text = Text("\n".join(self.station.health_lines(now_s)))
         if self._health is not None and self._shown_texts.get("health") != text:
             self._shown_texts["health"] = text
             self._health.update(text)
 
     # ---------------------------------------------------------------------------------------- commands
-    def _connected(self) -> list[VehicleState]:
-        return [s for s in self.states if s.vehicle is not None and s.vehicle.system_id is not None]
-
-    def targets_for(self, name: str, states: Sequence[VehicleState]) -> list[VehicleState]:
-        """The connections a command applies to (followers only for start/stop following)."""
-        spec = commands.COMMANDS[name]
-        if not spec.followers_only:
-            return list(states)
-        return [
-            s for s in states if s.vehicle is not None and self.role_of(s.vehicle.system_id)[0] == "follower"
-        ]
-
     def action_bulk(self, name: str) -> None:
         """Ask to confirm command ``name`` on every vehicle, then run it."""
-        self._ask_and_run(name, self.targets_for(name, self._connected()), "all")
+        self._ask_and_run(name, self.station.targets_for(name, self.station.connected()), "all")
 
     def action_one(self, name: str) -> None:
         """Ask to confirm command ``name`` on the selected row's vehicle, then run it."""
@@ -702,7 +392,7 @@ class GcsApp(App[int]):
         if state.vehicle is None or state.vehicle.system_id is None:
             self.log_event(f"{commands.COMMANDS[name].label}: {state.label} is not connected")
             return
-        self._ask_and_run(name, self.targets_for(name, [state]), f"sysid {state.vehicle.system_id}")
+        self._ask_and_run(name, self.station.targets_for(name, [state]), f"sysid {state.vehicle.system_id}")
 
     def _ask_and_run(self, name: str, targets: list[VehicleState], scope: str) -> None:
         spec = commands.COMMANDS[name]
@@ -740,12 +430,9 @@ class GcsApp(App[int]):
         return outcomes
 
     # -------------------------------------------------------------------------------------------- quit
-    def any_armed(self) -> bool:
-        return any(s.vehicle is not None and s.vehicle.armed for s in self.states)
-
     def action_request_quit(self) -> None:
         """Quit; while a vehicle is armed ask first. Vehicles are sent nothing either way."""
-        if not self.any_armed():
+        if not self.station.any_armed():
             self.exit(0)
             return
 
@@ -754,7 +441,7 @@ class GcsApp(App[int]):
                 self.log_event("quit with vehicles armed: they keep doing what they do")
                 self.exit(0)
 
-        armed = [str(s.vehicle.system_id) for s in self.states if s.vehicle is not None and s.vehicle.armed]
+        armed = self.station.armed_sysids()
         self.push_screen(
             ConfirmScreen(
                 f"Vehicles {', '.join(armed)} are ARMED. Quit the ground station? "
@@ -762,6 +449,11 @@ class GcsApp(App[int]):
             ),
             confirmed,
         )
+
+
+def _render(cell: Cell) -> str | Text:
+    text, style = cell
+    return text if style is None else Text(text, style=style)
 
 
 # ------------------------------------------------------------------------------------------ entry point

@@ -143,7 +143,7 @@ async def _fly_and_shoot(
         swarm = asyncio.create_task(fly_swarm(world, broadcast))
         try:
             await asyncio.sleep(flight_s * 2.0 / 3.0)
-            await app.execute("follow_start", app.targets_for("follow_start", app.states))
+            await app.execute("follow_start", app.station.targets_for("follow_start", app.states))
             await asyncio.sleep(flight_s / 3.0)
             await pilot.pause(0.5)
             svg = app.export_screenshot(title="swarm-follow gcs")
