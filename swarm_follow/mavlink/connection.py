@@ -38,19 +38,47 @@ class ByteStream(Protocol):
     def closed(self) -> bool: ...
 
 
-class MemoryStream:
-    """One end of an in-memory pipe. Delivery is immediate and ordered; no event-loop I/O is involved, so it
-    runs unchanged on the virtual-time loop (:mod:`swarm_follow.vtime`)."""
+class _QueuedStream:
+    """The receiving half the in-memory, UDP and serial streams share: received chunks are queued until
+    read, and one reader waits on a future woken by each arrival and by ``close``."""
+
+    _closed_message = "stream closed"
+    """The :class:`ConnectionClosed` text of a read after the close."""
 
     def __init__(self) -> None:
         self._chunks: collections.deque[bytes] = collections.deque()
         self._waiter: asyncio.Future[None] | None = None
         self._closed = False
-        self.peer: MemoryStream | None = None
 
     @property
     def closed(self) -> bool:
         return self._closed
+
+    def _wake(self) -> None:
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(None)
+
+    async def read(self) -> bytes:
+        while not self._chunks:
+            if self._closed:
+                raise ConnectionClosed(self._closed_message)
+            self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await self._waiter
+            finally:
+                self._waiter = None
+        return self._chunks.popleft()
+
+
+class MemoryStream(_QueuedStream):
+    """One end of an in-memory pipe. Delivery is immediate and ordered; no event-loop I/O is involved, so it
+    runs unchanged on the virtual-time loop (:mod:`swarm_follow.vtime`)."""
+
+    _closed_message = "memory stream closed"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.peer: MemoryStream | None = None
 
     def _deliver(self, data: bytes) -> None:
         if self._closed:
@@ -58,25 +86,10 @@ class MemoryStream:
         self._chunks.append(data)
         self._wake()
 
-    def _wake(self) -> None:
-        if self._waiter is not None and not self._waiter.done():
-            self._waiter.set_result(None)
-
     def write(self, data: bytes) -> None:
         if self._closed or self.peer is None or not data:
             return
         self.peer._deliver(bytes(data))
-
-    async def read(self) -> bytes:
-        while not self._chunks:
-            if self._closed:
-                raise ConnectionClosed("memory stream closed")
-            self._waiter = asyncio.get_running_loop().create_future()
-            try:
-                await self._waiter
-            finally:
-                self._waiter = None
-        return self._chunks.popleft()
 
     def close(self) -> None:
         if self._closed:
@@ -135,7 +148,7 @@ class StreamPairStream:
             self._writer.close()
 
 
-class DatagramStream:
+class DatagramStream(_QueuedStream):
     """A :class:`ByteStream` over a UDP socket: one datagram per ``write``, one per ``read``.
 
     Two addressing modes, as pymavlink's ``udpin`` and ``udpout``:
@@ -149,11 +162,11 @@ class DatagramStream:
     OS-level socket failure). ICMP "port unreachable" errors (nobody listening yet) are ignored.
     """
 
+    _closed_message = "datagram stream closed"
+
     def __init__(self, remote_addr: tuple[str, int] | None = None) -> None:
+        super().__init__()
         self._transport: asyncio.DatagramTransport | None = None
-        self._chunks: collections.deque[bytes] = collections.deque()
-        self._waiter: asyncio.Future[None] | None = None
-        self._closed = False
         self._fixed_remote = remote_addr
         self.remote_addr: tuple[str, int] | None = remote_addr
         """Where writes go: the fixed remote, or the last sender in listen mode (``None`` until then)."""
@@ -178,20 +191,12 @@ class DatagramStream:
         return stream
 
     @property
-    def closed(self) -> bool:
-        return self._closed
-
-    @property
     def local_addr(self) -> tuple[str, int]:
         """The bound (host, port) of the socket."""
         if self._transport is None:
             raise ConnectionClosed("datagram stream not open")
         host, port = self._transport.get_extra_info("sockname")[:2]
         return str(host), int(port)
-
-    def _wake(self) -> None:
-        if self._waiter is not None and not self._waiter.done():
-            self._waiter.set_result(None)
 
     def _received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self._closed or not data:
@@ -211,17 +216,6 @@ class DatagramStream:
             return
         with contextlib.suppress(OSError):
             transport.sendto(bytes(data), self.remote_addr)
-
-    async def read(self) -> bytes:
-        while not self._chunks:
-            if self._closed:
-                raise ConnectionClosed("datagram stream closed")
-            self._waiter = asyncio.get_running_loop().create_future()
-            try:
-                await self._waiter
-            finally:
-                self._waiter = None
-        return self._chunks.popleft()
 
     def close(self) -> None:
         if self._closed:
@@ -251,7 +245,7 @@ class _DatagramProtocol(asyncio.DatagramProtocol):
         self._stream.close()
 
 
-class SerialStream:
+class SerialStream(_QueuedStream):
     """A :class:`ByteStream` over a serial device (pyserial), without blocking the event loop.
 
     pyserial opens POSIX devices with ``O_NONBLOCK``; reads are driven by ``loop.add_reader`` on the file
@@ -260,14 +254,14 @@ class SerialStream:
     hung up) closes the stream.
     """
 
+    _closed_message = "serial stream closed"
+
     def __init__(self, port: Any) -> None:
+        super().__init__()
         self._port = port
         self._fd: int = port.fileno()
         self._loop = asyncio.get_running_loop()
-        self._chunks: collections.deque[bytes] = collections.deque()
         self._out = bytearray()
-        self._waiter: asyncio.Future[None] | None = None
-        self._closed = False
         self._writer_registered = False
         self._loop.add_reader(self._fd, self._on_readable)
 
@@ -281,14 +275,6 @@ class SerialStream:
         except serial.SerialException as exc:
             raise OSError(f"cannot open serial device {device!r} at {baud} baud: {exc}") from exc
         return cls(port)
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def _wake(self) -> None:
-        if self._waiter is not None and not self._waiter.done():
-            self._waiter.set_result(None)
 
     def _on_readable(self) -> None:
         try:
@@ -328,17 +314,6 @@ class SerialStream:
         self._out += data
         if not self._writer_registered:
             self._flush()
-
-    async def read(self) -> bytes:
-        while not self._chunks:
-            if self._closed:
-                raise ConnectionClosed("serial stream closed")
-            self._waiter = self._loop.create_future()
-            try:
-                await self._waiter
-            finally:
-                self._waiter = None
-        return self._chunks.popleft()
 
     def close(self) -> None:
         if self._closed:

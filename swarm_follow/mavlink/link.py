@@ -8,7 +8,7 @@ per packet as receivers expect. :meth:`MavlinkLink.run` is the link's life: a re
 heartbeat, both under one ``asyncio.TaskGroup``; it returns when the stream closes and cleans up when
 cancelled.
 
-Receiving: the link cuts frames out of the byte stream itself and decodes each with the codec's
+Receiving: the link cuts frames out of the byte stream itself (:class:`~swarm_follow.mavlink.framing.FrameDecoder`) and decodes each with the codec's
 ``decode``; malformed, CRC-bad or unknown-id frames are counted (:attr:`MavlinkLink.bad_packets`) and
 skipped one byte at a time, so they never raise and never swallow the good packets behind them. Each
 decoded message
@@ -26,7 +26,10 @@ registers its waiter *before* sending, waits ``timeout_s`` on the loop clock and
 ``retries`` times. The loop clock (``loop.time()``) is the only clock used, so the link runs unchanged on
 :mod:`swarm_follow.vtime`'s virtual-time loop. Link health is :attr:`MavlinkLink.heartbeat_age_s`.
 
-All errors derive from :class:`VehicleError`.
+Beside the link: :mod:`~swarm_follow.mavlink.framing` (cutting frames out of the byte stream),
+:mod:`~swarm_follow.mavlink.params` and :mod:`~swarm_follow.mavlink.mission` (the two protocols' exchanges),
+:mod:`~swarm_follow.mavlink.errors`. All errors derive from :class:`VehicleError`; this module re-exports
+them and :class:`~swarm_follow.mavlink.mission.MissionItem`.
 """
 
 from __future__ import annotations
@@ -36,19 +39,52 @@ import collections
 import contextlib
 import logging
 import math
-import struct
 from collections.abc import AsyncGenerator, Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeAlias
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm_follow.mavlink import mission, params
 from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed
+from swarm_follow.mavlink.errors import (
+    CommandRefused,
+    CommandTimeout,
+    LinkClosed,
+    MAVLinkMessage,
+    MissionError,
+    NoVehicle,
+    ParamError,
+    VehicleError,
+    VehicleTimeout,
+    command_name,
+    mission_result_name,
+    result_name,
+)
+from swarm_follow.mavlink.framing import FrameDecoder
+from swarm_follow.mavlink.mission import MissionItem
+
+__all__ = [
+    "GCS_SYSTEM_ID",
+    "MAV_COMP_ID_MISSIONPLANNER",
+    "CommandRefused",
+    "CommandTimeout",
+    "LinkClosed",
+    "MavlinkLink",
+    "MissionError",
+    "MissionItem",
+    "NoVehicle",
+    "ParamError",
+    "Received",
+    "VehicleError",
+    "VehicleTimeout",
+    "command_name",
+    "mission_result_name",
+    "result_name",
+]
 
 log = logging.getLogger(__name__)
 
-MAVLinkMessage: TypeAlias = Any
-"""A decoded pymavlink message (fields are dynamic attributes, so it is typed loosely)."""
 Handler = Callable[[MAVLinkMessage], None]
 
 MAV_COMP_ID_MISSIONPLANNER = 190
@@ -59,145 +95,6 @@ GCS_SYSTEM_ID = 255
 _MESSAGE_CLASSES: dict[str, Any] = {
     cls.msgname: cls for cls in mavlink.mavlink_map.values() if hasattr(cls, "msgname")
 }
-_GLOBAL_FRAMES = {
-    mavlink.MAV_FRAME_GLOBAL,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-}
-_LOCAL_FRAMES = {
-    mavlink.MAV_FRAME_LOCAL_NED,
-    mavlink.MAV_FRAME_LOCAL_ENU,
-    mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
-    mavlink.MAV_FRAME_BODY_NED,
-    mavlink.MAV_FRAME_BODY_OFFSET_NED,
-    mavlink.MAV_FRAME_BODY_FRD,
-    mavlink.MAV_FRAME_LOCAL_FRD,
-    mavlink.MAV_FRAME_LOCAL_FLU,
-}
-
-
-# --------------------------------------------------------------------------------------------------- errors
-class VehicleError(Exception):
-    """Base of every error of the MAVLink link and the Vehicle API."""
-
-
-class LinkClosed(VehicleError):
-    """The link's byte stream is closed: nothing more can be sent or received."""
-
-
-class NoVehicle(VehicleError):
-    """No target vehicle yet (no vehicle HEARTBEAT received), so there is nobody to address."""
-
-
-class VehicleTimeout(VehicleError, TimeoutError):
-    """Something expected from the vehicle did not arrive in time."""
-
-
-class CommandTimeout(VehicleTimeout):
-    """A command (or request) got no answer after all its retransmissions."""
-
-
-class CommandRefused(VehicleError):
-    """The vehicle answered a command with a result other than MAV_RESULT_ACCEPTED."""
-
-    def __init__(self, command_name: str, result_name: str, statustext: str | None = None) -> None:
-        detail = f" ({statustext})" if statustext else ""
-        super().__init__(f"{command_name} refused: {result_name}{detail}")
-        self.command_name = command_name
-        """The command's MAV_CMD name, e.g. ``MAV_CMD_COMPONENT_ARM_DISARM``."""
-        self.result_name = result_name
-        """The vehicle's MAV_RESULT name, e.g. ``MAV_RESULT_FAILED``."""
-        self.statustext = statustext
-        """The STATUSTEXT the vehicle sent while refusing (ArduPilot explains PreArm failures so)."""
-
-
-class ParamError(VehicleError):
-    """A parameter could not be read or written (unknown name, value not kept)."""
-
-
-class MissionError(VehicleError):
-    """A mission upload failed (rejected by the vehicle, or the protocol stalled)."""
-
-
-def command_name(command: int) -> str:
-    """The MAV_CMD name of a command id (``MAV_CMD_<id>`` for ids the dialect does not know)."""
-    entry = mavlink.enums["MAV_CMD"].get(command)
-    return entry.name if entry is not None else f"MAV_CMD_{command}"
-
-
-def result_name(result: int) -> str:
-    """The MAV_RESULT name of a command result."""
-    entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name if entry is not None else f"MAV_RESULT_{result}"
-
-
-def mission_result_name(result: int) -> str:
-    """The MAV_MISSION_RESULT name of a mission ACK type."""
-    entry = mavlink.enums["MAV_MISSION_RESULT"].get(result)
-    return entry.name if entry is not None else f"MAV_MISSION_RESULT_{result}"
-
-
-# ------------------------------------------------------------------------------------------------ missions
-@dataclass(frozen=True)
-class MissionItem:
-    """One mission item, laid out as QGC WPL 110 lines and MISSION_ITEM are (params 1–7).
-
-    For global frames ``param5``/``param6`` are latitude/longitude in degrees and ``param7`` the altitude in
-    metres (relative to home for ``MAV_FRAME_GLOBAL_RELATIVE_ALT``); they are sent as 1e-7 degree integers
-    in MISSION_ITEM_INT. For local frames x/y are metres (sent ×1e4), for ``MAV_FRAME_MISSION`` plain values.
-    The item's ``seq`` is its index in the uploaded sequence (ArduPilot: item 0 is home).
-    """
-
-    command: int
-    """MAV_CMD id, e.g. ``MAV_CMD_NAV_WAYPOINT`` (16)."""
-    frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
-    """MAV_FRAME of the coordinates."""
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    param5: float = 0.0
-    """Latitude in degrees for global frames (x otherwise)."""
-    param6: float = 0.0
-    """Longitude in degrees for global frames (y otherwise)."""
-    param7: float = 0.0
-    """Altitude in metres for global frames (z otherwise)."""
-    current: int = 0
-    autocontinue: int = 1
-
-    @classmethod
-    def waypoint(
-        cls, lat_deg: float, lon_deg: float, alt_rel_m: float, *, hold_s: float = 0.0
-    ) -> MissionItem:
-        """A NAV_WAYPOINT at a position, altitude relative to home."""
-        return cls(
-            mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold_s, param5=lat_deg, param6=lon_deg, param7=alt_rel_m
-        )
-
-    @classmethod
-    def takeoff(cls, alt_rel_m: float) -> MissionItem:
-        """A NAV_TAKEOFF to an altitude relative to home (the copter climbs where it stands)."""
-        return cls(mavlink.MAV_CMD_NAV_TAKEOFF, param7=alt_rel_m)
-
-    def _xy_int(self) -> tuple[int, int]:
-        if self.frame in _GLOBAL_FRAMES:
-            return round(self.param5 * 1e7), round(self.param6 * 1e7)
-        if self.frame in _LOCAL_FRAMES:
-            return round(self.param5 * 1e4), round(self.param6 * 1e4)
-        return round(self.param5), round(self.param6)
-
-    def _check(self, index: int) -> None:
-        values = (self.param1, self.param2, self.param3, self.param4, self.param5, self.param6, self.param7)
-        # NaN is allowed in params 1-4 and 7 by MAVLink ("use current/default"), never in x/y.
-        if not (math.isfinite(self.param5) and math.isfinite(self.param6)):
-            raise ValueError(f"mission item {index}: param5/param6 (x/y) must be finite, got {values}")
-        if self.frame in _GLOBAL_FRAMES and not (
-            -90.0 <= self.param5 <= 90.0 and -180.0 <= self.param6 <= 180
-        ):
-            raise ValueError(f"mission item {index}: latitude/longitude out of range: {values[4:6]}")
 
 
 # ------------------------------------------------------------------------------------------------ the link
@@ -253,10 +150,6 @@ def _is_vehicle_heartbeat(msg: MAVLinkMessage) -> bool:
     return bool(msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type != mavlink.MAV_TYPE_GCS)
 
 
-def _float32(value: float) -> float:
-    return float(struct.unpack("<f", struct.pack("<f", value))[0])
-
-
 class MavlinkLink:
     """An asyncio MAVLink 2 link to one vehicle over a byte stream (see the module docstring)."""
 
@@ -278,7 +171,7 @@ class MavlinkLink:
         self._mav = mavlink.MAVLink(
             _StreamFile(stream), srcSystem=source_system, srcComponent=source_component
         )
-        self._rx = bytearray()
+        self._frames = FrameDecoder(self._mav)
         self.source_system = source_system
         """Our system id (255: a GCS)."""
         self.source_component = source_component
@@ -306,12 +199,15 @@ class MavlinkLink:
         """Well-formed packets decoded (from every system)."""
         self.packets_ignored = 0
         """Decoded packets not from the target vehicle (kept out of state)."""
-        self.bad_packets = 0
-        """Malformed, CRC-bad or unknown-id chunks the codec skipped."""
         self.packets_sent = 0
         """Packets sent."""
 
     # ----------------------------------------------------------------------------------------- lifecycle
+    @property
+    def bad_packets(self) -> int:
+        """Malformed, CRC-bad or unknown-id chunks the codec skipped."""
+        return self._frames.bad_packets
+
     @property
     def closed(self) -> bool:
         """True once the link has stopped (stream closed or :meth:`close` called)."""
@@ -367,58 +263,9 @@ class MavlinkLink:
             except ConnectionClosed:
                 return
             self.bytes_received += len(data)
-            self._rx += data
-            for msg in self._decode_frames():
+            for msg in self._frames.feed(data):
                 self.packets_received += 1
                 self._dispatch(msg)
-
-    def _decode_frames(self) -> Iterator[MAVLinkMessage]:
-        """Cut complete frames out of the receive buffer and decode them with the codec.
-
-        Framing (MAVLink 2: magic 0xFD, 10-byte header, payload, CRC, optional 13-byte signature;
-        MAVLink 1: magic 0xFE, 6-byte header) is done here so that a bad frame costs only its first byte:
-        after a CRC failure, an unknown id or impossible flags the scan resumes one byte after the bad
-        magic. (pymavlink's own ``parse_buffer`` discards the bytes it has consumed, which loses the good
-        packets that follow a truncated one.) Bytes that cannot start a frame are counted once per run.
-        """
-        buf = self._rx
-        while buf:
-            if buf[0] == 0xFD or buf[0] == 0xFE:  # the usual case: the buffer starts at a frame
-                start = 0
-            else:
-                starts = [i for i in (buf.find(0xFD), buf.find(0xFE)) if i >= 0]
-                start = min(starts) if starts else -1
-            if start < 0:
-                self.bad_packets += 1
-                buf.clear()
-                return
-            if start > 0:
-                self.bad_packets += 1
-                del buf[:start]
-            if buf[0] == 0xFD:
-                if len(buf) < 3:
-                    return
-                incompat = buf[2]
-                if incompat & ~mavlink.MAVLINK_IFLAG_SIGNED:
-                    self.bad_packets += 1
-                    del buf[:1]
-                    continue
-                total = 12 + buf[1] + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if incompat else 0)
-            else:
-                if len(buf) < 2:
-                    return
-                total = 8 + buf[1]
-            if len(buf) < total:
-                return
-            frame = bytearray(buf[:total])
-            try:
-                msg = self._mav.decode(frame)
-            except Exception:  # CRC mismatch, unknown message id, bad payload: resynchronise
-                self.bad_packets += 1
-                del buf[:1]
-                continue
-            del buf[:total]
-            yield msg
 
     async def _heartbeat_loop(self, period_s: float) -> None:
         loop = asyncio.get_running_loop()
@@ -675,45 +522,14 @@ class MavlinkLink:
         raise CommandTimeout(f"{name}: no COMMAND_ACK after {retries + 1} attempts {timeout_s:g} s apart")
 
     # ------------------------------------------------------------------------------------------- params
-    @staticmethod
-    def _check_param_name(name: str) -> bytes:
-        try:
-            raw = name.encode("ascii")
-        except UnicodeEncodeError:
-            raise ValueError(f"parameter name {name!r} is not ASCII") from None
-        if not 1 <= len(raw) <= 16:
-            raise ValueError(f"parameter name {name!r} must be 1..16 characters")
-        return raw
-
-    async def _param_exchange(
-        self, name: str, request: MAVLinkMessage, retries: int, timeout_s: float
-    ) -> float:
-        def is_ours(pv: Any) -> bool:
-            pid = pv.param_id
-            if isinstance(pid, bytes):
-                pid = pid.rstrip(b"\0").decode("ascii", "replace")
-            return bool(pid == name)
-
-        with self.subscribe("PARAM_VALUE", is_ours) as sub:
-            for _ in range(retries + 1):
-                self.send(request)
-                try:
-                    reply = await sub.get(timeout_s)
-                except TimeoutError:
-                    continue
-                return float(reply.param_value)
-        raise ParamError(
-            f"parameter {name!r}: no PARAM_VALUE after {retries + 1} attempts {timeout_s:g} s apart "
-            "(no such parameter, or no answer)"
-        )
-
     async def get_param(self, name: str, *, retries: int = 3, timeout_s: float = 1.0) -> float:
         """Read a parameter (PARAM_REQUEST_READ → PARAM_VALUE). Raises :class:`ParamError`."""
-        raw = self._check_param_name(name)
+        raw = params.check_param_name(name)
         async with self._param_locks[name]:
             ts, tc = self._target()
             request = mavlink.MAVLink_param_request_read_message(ts, tc, raw, -1)
-            return await self._param_exchange(name, request, retries, timeout_s)
+            with self.subscribe("PARAM_VALUE", params.is_param(name)) as sub:
+                return await params.exchange(sub, self.send, name, request, retries, timeout_s)
 
     async def set_param(
         self,
@@ -728,14 +544,15 @@ class MavlinkLink:
 
         Raises :class:`ParamError` when there is no answer or the vehicle kept another value.
         """
-        raw = self._check_param_name(name)
+        raw = params.check_param_name(name)
         if not math.isfinite(value):
             raise ValueError(f"parameter {name!r}: value must be finite, got {value!r}")
         async with self._param_locks[name]:
             ts, tc = self._target()
             request = mavlink.MAVLink_param_set_message(ts, tc, raw, float(value), param_type)
-            got = await self._param_exchange(name, request, retries, timeout_s)
-        if not math.isclose(got, _float32(value), rel_tol=1e-6, abs_tol=1e-6):
+            with self.subscribe("PARAM_VALUE", params.is_param(name)) as sub:
+                got = await params.exchange(sub, self.send, name, request, retries, timeout_s)
+        if not math.isclose(got, params.float32(value), rel_tol=1e-6, abs_tol=1e-6):
             raise ParamError(f"parameter {name!r}: set to {value!r} but the vehicle kept {got!r}")
         return got
 
@@ -770,54 +587,17 @@ class MavlinkLink:
             )
 
         async with self._mission_lock:
-            ts, tc = self._target()
+            target = self._target()
             with self.subscribe(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), is_ours) as sub:
-                last_sent: MAVLinkMessage = mavlink.MAVLink_mission_count_message(ts, tc, count, mission_type)
-                what = "MISSION_COUNT"
-                self.send(last_sent)
-                highest_sent = -1
-                silent = 0
-                while True:
-                    try:
-                        msg = await sub.get(timeout_s)
-                    except TimeoutError:
-                        silent += 1
-                        if silent > retries:
-                            raise MissionError(
-                                f"mission upload stalled: no answer to {what} after {retries + 1} attempts "
-                                f"{timeout_s:g} s apart"
-                            ) from None
-                        self.send(last_sent)
-                        continue
-                    silent = 0
-                    if msg.get_type() == "MISSION_ACK":
-                        if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                            raise MissionError(f"mission upload rejected: {mission_result_name(msg.type)}")
-                        if highest_sent + 1 < count:
-                            raise MissionError(
-                                f"mission upload: vehicle accepted after {highest_sent + 1} of {count} items"
-                            )
-                        return
-                    seq = int(msg.seq)
-                    if not 0 <= seq < count:
-                        log.warning("vehicle requested mission item %d of %d; ignored", seq, count)
-                        continue
-                    item = items[seq]
-                    if msg.get_type() == "MISSION_REQUEST_INT":
-                        x, y = item._xy_int()
-                        last_sent = mavlink.MAVLink_mission_item_int_message(
-                            ts, tc, seq, item.frame, item.command, item.current, item.autocontinue,
-                            item.param1, item.param2, item.param3, item.param4, x, y, item.param7, mission_type,
-                        )  # fmt: skip
-                    else:
-                        last_sent = mavlink.MAVLink_mission_item_message(
-                            ts, tc, seq, item.frame, item.command, item.current, item.autocontinue,
-                            item.param1, item.param2, item.param3, item.param4,
-                            item.param5, item.param6, item.param7, mission_type,
-                        )  # fmt: skip
-                    what = f"mission item {seq}"
-                    highest_sent = max(highest_sent, seq)
-                    self.send(last_sent)
+                await mission.upload(
+                    sub,
+                    self.send,
+                    items,
+                    target,
+                    mission_type=mission_type,
+                    retries=retries,
+                    timeout_s=timeout_s,
+                )
 
     async def clear_mission(
         self,
@@ -828,19 +608,12 @@ class MavlinkLink:
     ) -> None:
         """Delete the vehicle's mission (MISSION_CLEAR_ALL → MISSION_ACK)."""
         async with self._mission_lock:
-            ts, tc = self._target()
+            target = self._target()
 
             def is_ours(msg: Any) -> bool:
                 return bool(getattr(msg, "mission_type", 0) == mission_type)
 
             with self.subscribe("MISSION_ACK", is_ours) as sub:
-                for _ in range(retries + 1):
-                    self.send(mavlink.MAVLink_mission_clear_all_message(ts, tc, mission_type))
-                    try:
-                        ack = await sub.get(timeout_s)
-                    except TimeoutError:
-                        continue
-                    if ack.type != mavlink.MAV_MISSION_ACCEPTED:
-                        raise MissionError(f"mission clear rejected: {mission_result_name(ack.type)}")
-                    return
-        raise MissionError(f"mission clear: no MISSION_ACK after {retries + 1} attempts")
+                await mission.clear(
+                    sub, self.send, target, mission_type=mission_type, retries=retries, timeout_s=timeout_s
+                )

@@ -1,0 +1,184 @@
+"""The MAVLink mission protocol, client side: the mission item, its upload and the clearing of a mission.
+
+Upload: MISSION_COUNT, then the vehicle requests each item (MISSION_REQUEST_INT, answered with
+MISSION_ITEM_INT; legacy MISSION_REQUEST, answered with MISSION_ITEM) and ends with MISSION_ACK
+(https://mavlink.io/en/services/mission.html). The link (:meth:`~swarm_follow.mavlink.link.MavlinkLink.upload_mission`)
+holds the lock and the subscription; the exchange itself is here.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from swarm_follow.mavlink.errors import MAVLinkMessage, MissionError, Replies, Send, mission_result_name
+
+__all__ = ["MissionItem", "clear", "upload"]
+
+log = logging.getLogger("swarm_follow.mavlink.link")
+
+_GLOBAL_FRAMES = {
+    mavlink.MAV_FRAME_GLOBAL,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_INT,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+}
+_LOCAL_FRAMES = {
+    mavlink.MAV_FRAME_LOCAL_NED,
+    mavlink.MAV_FRAME_LOCAL_ENU,
+    mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+    mavlink.MAV_FRAME_BODY_NED,
+    mavlink.MAV_FRAME_BODY_OFFSET_NED,
+    mavlink.MAV_FRAME_BODY_FRD,
+    mavlink.MAV_FRAME_LOCAL_FRD,
+    mavlink.MAV_FRAME_LOCAL_FLU,
+}
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item, laid out as QGC WPL 110 lines and MISSION_ITEM are (params 1–7).
+
+    For global frames ``param5``/``param6`` are latitude/longitude in degrees and ``param7`` the altitude in
+    metres (relative to home for ``MAV_FRAME_GLOBAL_RELATIVE_ALT``); they are sent as 1e-7 degree integers
+    in MISSION_ITEM_INT. For local frames x/y are metres (sent ×1e4), for ``MAV_FRAME_MISSION`` plain values.
+    The item's ``seq`` is its index in the uploaded sequence (ArduPilot: item 0 is home).
+    """
+
+    command: int
+    """MAV_CMD id, e.g. ``MAV_CMD_NAV_WAYPOINT`` (16)."""
+    frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    """MAV_FRAME of the coordinates."""
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    param5: float = 0.0
+    """Latitude in degrees for global frames (x otherwise)."""
+    param6: float = 0.0
+    """Longitude in degrees for global frames (y otherwise)."""
+    param7: float = 0.0
+    """Altitude in metres for global frames (z otherwise)."""
+    current: int = 0
+    autocontinue: int = 1
+
+    @classmethod
+    def waypoint(
+        cls, lat_deg: float, lon_deg: float, alt_rel_m: float, *, hold_s: float = 0.0
+    ) -> MissionItem:
+        """A NAV_WAYPOINT at a position, altitude relative to home."""
+        return cls(
+            mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold_s, param5=lat_deg, param6=lon_deg, param7=alt_rel_m
+        )
+
+    @classmethod
+    def takeoff(cls, alt_rel_m: float) -> MissionItem:
+        """A NAV_TAKEOFF to an altitude relative to home (the copter climbs where it stands)."""
+        return cls(mavlink.MAV_CMD_NAV_TAKEOFF, param7=alt_rel_m)
+
+    def _xy_int(self) -> tuple[int, int]:
+        if self.frame in _GLOBAL_FRAMES:
+            return round(self.param5 * 1e7), round(self.param6 * 1e7)
+        if self.frame in _LOCAL_FRAMES:
+            return round(self.param5 * 1e4), round(self.param6 * 1e4)
+        return round(self.param5), round(self.param6)
+
+    def _check(self, index: int) -> None:
+        values = (self.param1, self.param2, self.param3, self.param4, self.param5, self.param6, self.param7)
+        # NaN is allowed in params 1-4 and 7 by MAVLink ("use current/default"), never in x/y.
+        if not (math.isfinite(self.param5) and math.isfinite(self.param6)):
+            raise ValueError(f"mission item {index}: param5/param6 (x/y) must be finite, got {values}")
+        if self.frame in _GLOBAL_FRAMES and not (
+            -90.0 <= self.param5 <= 90.0 and -180.0 <= self.param6 <= 180
+        ):
+            raise ValueError(f"mission item {index}: latitude/longitude out of range: {values[4:6]}")
+
+
+async def upload(
+    replies: Replies,
+    send: Send,
+    items: Sequence[MissionItem],
+    target: tuple[int, int],
+    *,
+    mission_type: int,
+    retries: int,
+    timeout_s: float,
+) -> None:
+    """Upload ``items`` to ``target`` (system, component); ``replies`` yields its requests and ACK."""
+    ts, tc = target
+    count = len(items)
+    last_sent: MAVLinkMessage = mavlink.MAVLink_mission_count_message(ts, tc, count, mission_type)
+    what = "MISSION_COUNT"
+    send(last_sent)
+    highest_sent = -1
+    silent = 0
+    while True:
+        try:
+            msg = await replies.get(timeout_s)
+        except TimeoutError:
+            silent += 1
+            if silent > retries:
+                raise MissionError(
+                    f"mission upload stalled: no answer to {what} after {retries + 1} attempts "
+                    f"{timeout_s:g} s apart"
+                ) from None
+            send(last_sent)
+            continue
+        silent = 0
+        if msg.get_type() == "MISSION_ACK":
+            if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                raise MissionError(f"mission upload rejected: {mission_result_name(msg.type)}")
+            if highest_sent + 1 < count:
+                raise MissionError(
+                    f"mission upload: vehicle accepted after {highest_sent + 1} of {count} items"
+                )
+            return
+        seq = int(msg.seq)
+        if not 0 <= seq < count:
+            log.warning("vehicle requested mission item %d of %d; ignored", seq, count)
+            continue
+        item = items[seq]
+        if msg.get_type() == "MISSION_REQUEST_INT":
+            x, y = item._xy_int()
+            last_sent = mavlink.MAVLink_mission_item_int_message(
+                ts, tc, seq, item.frame, item.command, item.current, item.autocontinue,
+                item.param1, item.param2, item.param3, item.param4, x, y, item.param7, mission_type,
+            )  # fmt: skip
+        else:
+            last_sent = mavlink.MAVLink_mission_item_message(
+                ts, tc, seq, item.frame, item.command, item.current, item.autocontinue,
+                item.param1, item.param2, item.param3, item.param4,
+                item.param5, item.param6, item.param7, mission_type,
+            )  # fmt: skip
+        what = f"mission item {seq}"
+        highest_sent = max(highest_sent, seq)
+        send(last_sent)
+
+
+async def clear(
+    replies: Replies,
+    send: Send,
+    target: tuple[int, int],
+    *,
+    mission_type: int,
+    retries: int,
+    timeout_s: float,
+) -> None:
+    """Delete the mission of ``target`` (MISSION_CLEAR_ALL → MISSION_ACK)."""
+    ts, tc = target
+    for _ in range(retries + 1):
+        send(mavlink.MAVLink_mission_clear_all_message(ts, tc, mission_type))
+        try:
+            ack = await replies.get(timeout_s)
+        except TimeoutError:
+            continue
+        if ack.type != mavlink.MAV_MISSION_ACCEPTED:
+            raise MissionError(f"mission clear rejected: {mission_result_name(ack.type)}")
+        return
+    raise MissionError(f"mission clear: no MISSION_ACK after {retries + 1} attempts")
