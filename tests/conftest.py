@@ -29,6 +29,7 @@ import pytest
 from hypothesis import settings as hypothesis_settings
 
 from swarm_follow.sitl import SitlNotFound, SitlSwarm, SitlSwarmConfig, find_sitl_binary
+from tests.helpers import port_free
 
 # Property tests draw the same examples on every run (CI on a fresh clone, a developer's machine): a
 # failure is reproducible, and a run never fails by the luck of the draw.
@@ -56,15 +57,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(skip)
 
 
-def _port_free(port: int, kind: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def free_sitl_base_port(vehicles: int, *, low: int = 21000, high: int = 45000) -> int:
     """A base port such that every port instance i uses (TCP base+10·i+0..3, UDP +4..7) is free, and that
     this test session has not handed out before (two fixtures never race for the same block)."""
@@ -75,21 +67,15 @@ def free_sitl_base_port(vehicles: int, *, low: int = 21000, high: int = 45000) -
         if _handed_out.intersection(block):
             continue
         tcp_ok = all(
-            _port_free(base + 10 * i + k, socket.SOCK_STREAM) for i in range(vehicles) for k in range(4)
+            port_free(base + 10 * i + k, socket.SOCK_STREAM) for i in range(vehicles) for k in range(4)
         )
         udp_ok = all(
-            _port_free(base + 10 * i + k, socket.SOCK_DGRAM) for i in range(vehicles) for k in range(4, 8)
+            port_free(base + 10 * i + k, socket.SOCK_DGRAM) for i in range(vehicles) for k in range(4, 8)
         )
         if tcp_ok and udp_ok:
             _handed_out.update(block)
             return base
     raise RuntimeError("no free port block found")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="session")

@@ -8,26 +8,36 @@ import socket
 import subprocess
 
 
+def port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
+    """Whether ``port`` on 127.0.0.1 can be bound now (``kind``: ``socket.SOCK_STREAM`` or ``SOCK_DGRAM``)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port on 127.0.0.1 the OS has just handed out as free (TCP, or UDP with ``socket.SOCK_DGRAM``)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_port() -> int:
+    """A free UDP port on 127.0.0.1."""
+    return free_port(socket.SOCK_DGRAM)
+
+
 def free_base_port(vehicles: int, *, low: int = 20000, high: int = 40000) -> int:
     """A TCP base port such that base + 10·i is free for every vehicle i (checked by binding)."""
     rng = random.Random(os.getpid())
     for _ in range(200):
         base = rng.randrange(low, high - 10 * vehicles)
-        ports = [base + 10 * i for i in range(vehicles)]
-        try:
-            for port in ports:
-                with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-                    s.bind(("127.0.0.1", port))
-        except OSError:
-            continue
-        return base
+        if all(port_free(base + 10 * i) for i in range(vehicles)):
+            return base
     raise RuntimeError("no free port range found")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def processes_mentioning(text: str) -> list[str]:

@@ -32,6 +32,7 @@ from swarm_follow.gcs.app import (
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.sim.world import SimConfig, SimWorld
 from swarm_follow.transport import UdpPublisher
+from tests.helpers import free_udp_port
 
 SIZE = (170, 44)
 SPEEDUP = 5.0
@@ -212,15 +213,9 @@ async def test_quit_without_armed_vehicles_does_not_ask(tmp_path: Path) -> None:
         await wait_until(pilot, lambda: not app.is_running, 3.0, "app exits")
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 async def test_broadcast_roles_slots_packet_loss_and_slot_error(tmp_path: Path) -> None:
     """The swarm's real wire format over real loopback broadcast: roles, slots, rate/loss, slot error."""
-    port = _free_udp_port()
+    port = free_udp_port()
     world = SimWorld(SimConfig(n_vehicles=2, ready_delay_s=0.0, speedup=5.0, spacing_m=5.0))
     streams = [world.connect(i) for i in range(2)]
     settings = GcsSettings(formation="linear", spacing_m=50.0, refresh_period_s=0.1)

@@ -4,7 +4,6 @@ vehicle through the GCS and can command one of them."""
 from __future__ import annotations
 
 import asyncio
-import socket
 import time
 from pathlib import Path
 from typing import Any
@@ -15,12 +14,7 @@ from pymavlink import mavutil
 from swarm_follow.gcs.app import GcsApp, GcsSettings
 from swarm_follow.gcs.forward import check_forward_spec
 from swarm_follow.sim.world import SimConfig, SimWorld
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from tests.helpers import free_udp_port
 
 
 def _heartbeats(conn: Any, want: set[int], timeout_s: float) -> set[int]:
@@ -53,7 +47,7 @@ def _param_value(conn: Any, sysid: int, name: str, timeout_s: float) -> tuple[fl
 
 
 async def test_second_gcs_receives_every_heartbeat_and_commands_go_back(tmp_path: Path) -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250, source_component=190)
     world = SimWorld(SimConfig(n_vehicles=3, ready_delay_s=0.0, speedup=2.0, physics_rate_hz=25.0))
     world.vehicles[1].set_param("LAND_SPEED", 77.0)

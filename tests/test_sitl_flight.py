@@ -26,7 +26,8 @@ import pytest
 from swarm_follow import transport, wire
 from swarm_follow.runner import RunSettings
 from swarm_follow.sitl import SitlSwarm
-from tests.conftest import BackendSwarm, free_sitl_base_port, free_udp_port
+from tests.conftest import BackendSwarm, free_sitl_base_port
+from tests.helpers import free_udp_port
 from tests.test_sitl import processes_in
 
 SHORT_MISSION = """\

@@ -29,16 +29,10 @@ from swarm_follow.transport import (
     parse_endpoint,
 )
 from swarm_follow.vtime import run_virtual
+from tests.helpers import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 MULTICAST_GROUP = "239.255.14.50"
-
-
-def free_udp_port() -> int:
-    """A currently free high UDP port (bound to 0 and released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("0.0.0.0", 0))
-        return int(sock.getsockname()[1])
 
 
 # ------------------------------------------------------------------------------------------ endpoints

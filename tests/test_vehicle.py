@@ -10,7 +10,6 @@ import asyncio
 import itertools
 import math
 import shutil
-import socket
 from collections.abc import Awaitable, Callable
 from typing import Any
 
@@ -31,6 +30,7 @@ from swarm_follow.mavlink.vehicle import (
 )
 from swarm_follow.sim.world import SimConfig, SimWorld
 from swarm_follow.vtime import run_virtual
+from tests.helpers import free_port
 
 Body = Callable[[Vehicle, SimWorld], Awaitable[None]]
 
@@ -284,15 +284,9 @@ def test_params_telemetry_and_link_health() -> None:
     fly(body)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 async def test_real_tcp_loopback_take_off() -> None:
     world = SimWorld(SimConfig(n_vehicles=1, ready_delay_s=1.0, speedup=4.0))
-    port = _free_port()
+    port = free_port()
     ready = asyncio.Event()
     sim = asyncio.create_task(world.run())
     server = asyncio.create_task(world.serve_tcp("127.0.0.1", port, ready=ready))
@@ -321,7 +315,7 @@ async def test_real_tcp_loopback_take_off() -> None:
     shutil.which("arducopter") is None, reason="ArduPilot SITL binary `arducopter` not on PATH"
 )
 async def test_sitl_heartbeat_and_params(tmp_path: Any) -> None:
-    port = _free_port()
+    port = free_port()
     proc = await asyncio.create_subprocess_exec(
         "arducopter", "--model", "+", "--home", "39.4825,-0.3465,10,0", "--base-port", str(port),
         "--speedup", "5", "-w",

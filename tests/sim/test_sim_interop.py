@@ -6,7 +6,6 @@ import asyncio
 import contextlib
 import math
 import os
-import socket
 import sys
 import time
 from collections.abc import AsyncIterator
@@ -15,14 +14,9 @@ from pathlib import Path
 import pytest
 
 from swarm_follow.sim import CopterMode, SimConfig, SimWorld
+from tests.helpers import free_port
 
 VENV_BIN = Path(sys.executable).parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextlib.asynccontextmanager

@@ -17,6 +17,7 @@ from swarm_follow.mavlink.connection import StreamPairStream
 from swarm_follow.sim import SimConfig, SimConfigError, SimWorld
 from swarm_follow.sim.command import run_sim
 from swarm_follow.vtime import run_virtual
+from tests.helpers import free_base_port
 
 
 def test_line_and_grid_layouts_rotate_with_the_home_heading() -> None:
@@ -95,23 +96,6 @@ def test_late_ticks_are_stepped_in_physics_periods_and_long_stalls_dropped() -> 
     assert max(dts) == pytest.approx(0.02)  # never one huge step
     assert world.dropped_s == pytest.approx(0.7, abs=0.15)
     assert world.time_s + world.dropped_s == pytest.approx(wall, abs=0.15)
-
-
-def free_base_port(n: int) -> int:
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = int(s.getsockname()[1])
-        if base + 10 * n >= 65535:
-            continue
-        try:
-            for i in range(n):
-                with socket.socket() as s:
-                    s.bind(("127.0.0.1", base + 10 * i))
-        except OSError:
-            continue
-        return base
-    raise RuntimeError("no free ports")
 
 
 async def test_tcp_servers_per_vehicle_with_several_clients_each() -> None:
