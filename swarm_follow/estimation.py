@@ -55,6 +55,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from swarm_follow.geo import wrap_pi_mod
+
 __all__ = [
     "ESTIMATORS",
     "ClockOffsetEstimator",
@@ -70,9 +72,8 @@ __all__ = [
 ]
 
 
-def wrap_angle_rad(angle_rad: float) -> float:
-    """Wrap an angle to [−π, π)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+wrap_angle_rad = wrap_pi_mod
+"""Wrap an angle to [−π, π) (:func:`swarm_follow.geo.wrap_pi_mod`)."""
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:

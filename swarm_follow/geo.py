@@ -89,6 +89,7 @@ __all__ = [
     "track_rad",
     "wrap_2pi",
     "wrap_pi",
+    "wrap_pi_mod",
 ]
 
 WGS84_A_M = 6_378_137.0
@@ -341,13 +342,29 @@ def wrap_pi(angle_rad: float) -> float: ...
 @overload
 def wrap_pi(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]: ...
 def wrap_pi(angle_rad: Any) -> Any:
-    """Wrap an angle to (−π, π]."""
+    """Wrap an angle to (−π, π]: +π included, −π maps to +π. Validated (a non-finite angle raises);
+    :func:`wrap_pi_mod` is the other convention, [−π, π)."""
     scalar = _is_scalar(angle_rad)
     a = _as_array("angle_rad", angle_rad)
     wrapped = np.remainder(a + math.pi, _TWO_PI) - math.pi  # [−π, π) up to rounding
     wrapped = np.where(wrapped <= -math.pi, wrapped + _TWO_PI, wrapped)
     wrapped = np.where(wrapped > math.pi, math.pi, wrapped)
     return _out(wrapped, scalar)
+
+
+@overload
+def wrap_pi_mod(angle_rad: float) -> float: ...
+@overload
+def wrap_pi_mod(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]: ...
+def wrap_pi_mod(angle_rad: Any) -> Any:
+    """Wrap an angle to [−π, π) as ``(a + π) mod 2π − π`` does: −π included, +π maps to −π.
+
+    Not validated (NaN stays NaN), and as cheap as the expression for a float: the estimators' and the
+    pilot tracks' convention. :func:`wrap_pi` is the other one, (−π, π].
+    """
+    if isinstance(angle_rad, np.ndarray):
+        return np.remainder(angle_rad + math.pi, _TWO_PI) - math.pi
+    return (angle_rad + math.pi) % _TWO_PI - math.pi
 
 
 @overload

@@ -59,6 +59,8 @@ from typing import TypeAlias
 import numpy as np
 import numpy.typing as npt
 
+from swarm_follow.geo import wrap_pi_mod
+
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 BoolArray: TypeAlias = npt.NDArray[np.bool_]
 ArrayLike: TypeAlias = npt.ArrayLike
@@ -112,7 +114,7 @@ def interpolate_pose(
     for i in range(3):
         out_p[inside, i] = np.interp(ai, t, p[:, i])
     hu = np.unwrap(h)
-    out_h[inside] = (np.interp(ai, t, hu) + math.pi) % (2 * math.pi) - math.pi
+    out_h[inside] = wrap_pi_mod(np.interp(ai, t, hu))
     return out_p, out_h
 
 

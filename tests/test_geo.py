@@ -28,6 +28,7 @@ from swarm_follow.geo import (
     track_rad,
     wrap_2pi,
     wrap_pi,
+    wrap_pi_mod,
 )
 
 UPV_LAT_DEG = 39.4825
@@ -293,6 +294,17 @@ def test_wrap_pi() -> None:
     assert wrap_pi(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
     arr = wrap_pi(np.array([-math.pi, 0.1, 4.0]))
     assert arr == pytest.approx([math.pi, 0.1, 4.0 - 2 * math.pi])
+
+
+def test_wrap_pi_mod_is_the_other_convention() -> None:
+    assert wrap_pi_mod(-math.pi) == -math.pi  # [−π, π): −π is kept, +π maps to −π
+    assert wrap_pi_mod(math.pi) == pytest.approx(-math.pi)
+    assert wrap_pi_mod(1.5 * math.pi) == pytest.approx(-0.5 * math.pi)
+    for a in (-7.0, -1.0, 0.0, 0.3, 3.3, 12.0):  # the same float as the expression it names
+        assert wrap_pi_mod(a) == (a + math.pi) % (2.0 * math.pi) - math.pi
+    arr = np.array([-7.0, math.pi, 0.1])
+    assert np.array_equal(wrap_pi_mod(arr), (arr + math.pi) % (2.0 * math.pi) - math.pi)
+    assert math.isnan(wrap_pi_mod(math.nan))
 
 
 def test_wrap_2pi() -> None:

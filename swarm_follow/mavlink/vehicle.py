@@ -40,7 +40,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow.geo import GeoError, euler_yaw_rate_rad_s
+from swarm_follow.geo import GeoError, euler_yaw_rate_rad_s, wrap_pi_mod
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.mavlink.connstr import DEFAULT_BAUD, ConnectionSpec, open_connection
 from swarm_follow.mavlink.link import (
@@ -238,7 +238,7 @@ class HeadingRateFilter:
             if dt_s > self.max_gap_s:
                 self.rate_rad_s = None
             else:
-                delta = (heading_rad - self._last[1] + math.pi) % (2 * math.pi) - math.pi
+                delta = wrap_pi_mod(heading_rad - self._last[1])
                 raw = delta / dt_s
                 if self.rate_rad_s is None:
                     self.rate_rad_s = raw
