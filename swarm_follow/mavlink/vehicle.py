@@ -79,34 +79,11 @@ __all__ = [
 ]
 
 COPTER_MODES: dict[str, int] = {
-    "STABILIZE": 0,
-    "ACRO": 1,
-    "ALT_HOLD": 2,
-    "AUTO": 3,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "CIRCLE": 7,
-    "LAND": 9,
-    "DRIFT": 11,
-    "SPORT": 13,
-    "FLIP": 14,
-    "AUTOTUNE": 15,
-    "POSHOLD": 16,
-    "BRAKE": 17,
-    "THROW": 18,
-    "AVOID_ADSB": 19,
-    "GUIDED_NOGPS": 20,
-    "SMART_RTL": 21,
-    "FLOWHOLD": 22,
-    "FOLLOW": 23,
-    "ZIGZAG": 24,
-    "SYSTEMID": 25,
-    "AUTOROTATE": 26,
-    "AUTO_RTL": 27,
-    "TURTLE": 28,
+    entry.name.removeprefix("COPTER_MODE_"): number
+    for number, entry in mavlink.enums["COPTER_MODE"].items()
+    if entry.name != "COPTER_MODE_ENUM_END"
 }
-"""ArduCopter flight modes: name → HEARTBEAT.custom_mode."""
+"""ArduCopter flight modes: name → HEARTBEAT.custom_mode, from the dialect's COPTER_MODE enum."""
 _MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
 
 TYPE_MASK_VELOCITY_YAW = 0x09C7
