@@ -218,27 +218,74 @@ class PilotTrack:
         return PredictedTrack(grid, pos[idx], yaw_rad)
 
 
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_TAKEOFF = 22
+
+
 @dataclass(frozen=True)
 class MissionItem:
-    """One item of a QGC WPL 110 file (MAV_FRAME / MAV_CMD numbers as MAVLink defines them)."""
+    """One mission item, as a QGC WPL 110 line and MISSION_ITEM carry it (MAV_FRAME / MAV_CMD numbers as
+    MAVLink defines them): the one mission item type of the project (files, the link's upload).
 
-    seq: int
-    frame: int
-    command: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
+    For global frames ``param5``/``param6`` are latitude/longitude in degrees and ``param7`` the altitude in
+    metres (relative to home for ``MAV_FRAME_GLOBAL_RELATIVE_ALT``; :attr:`lat_deg`, :attr:`lon_deg` and
+    :attr:`alt_m` name them); the link sends them as 1e-7 degree integers in MISSION_ITEM_INT. For local
+    frames x/y are metres (sent ×1e4), for ``MAV_FRAME_MISSION`` plain values. ``seq`` is the item's number
+    in its file; an upload numbers the items by their place in the sequence (ArduPilot: item 0 is home).
+    """
+
+    seq: int = 0
+    frame: int = MAV_FRAME_GLOBAL_RELATIVE_ALT
+    """MAV_FRAME of the coordinates."""
+    command: int = MAV_CMD_NAV_WAYPOINT
+    """MAV_CMD id, e.g. ``MAV_CMD_NAV_WAYPOINT`` (16)."""
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    param5: float = 0.0
+    """Latitude in degrees for global frames (x otherwise)."""
+    param6: float = 0.0
+    """Longitude in degrees for global frames (y otherwise)."""
+    param7: float = 0.0
+    """Altitude in metres for global frames (z otherwise)."""
     autocontinue: int = 1
     current: int = 0
+
+    @property
+    def lat_deg(self) -> float:
+        """``param5``: the latitude in degrees (global frames)."""
+        return self.param5
+
+    @property
+    def lon_deg(self) -> float:
+        """``param6``: the longitude in degrees (global frames)."""
+        return self.param6
+
+    @property
+    def alt_m(self) -> float:
+        """``param7``: the altitude in metres (global frames)."""
+        return self.param7
 
     @property
     def command_name(self) -> str:
         """The MAV_CMD name, e.g. ``MAV_CMD_NAV_WAYPOINT``."""
         return MAV_CMD_NAMES.get(self.command, str(self.command))
+
+    @classmethod
+    def waypoint(
+        cls, lat_deg: float, lon_deg: float, alt_rel_m: float, *, hold_s: float = 0.0
+    ) -> MissionItem:
+        """A NAV_WAYPOINT at a position, altitude relative to home."""
+        return cls(
+            command=MAV_CMD_NAV_WAYPOINT, param1=hold_s, param5=lat_deg, param6=lon_deg, param7=alt_rel_m
+        )
+
+    @classmethod
+    def takeoff(cls, alt_rel_m: float) -> MissionItem:
+        """A NAV_TAKEOFF to an altitude relative to home (the copter climbs where it stands)."""
+        return cls(command=MAV_CMD_NAV_TAKEOFF, param7=alt_rel_m)
 
 
 @dataclass(frozen=True)

@@ -364,7 +364,7 @@ MISSION = [
     MissionItem.waypoint(39.4825, -0.3465, 0.0),  # home
     MissionItem.takeoff(20.0),
     MissionItem.waypoint(39.4830, -0.3460, 25.0, hold_s=2.0),
-    MissionItem(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH),
+    MissionItem(command=mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH),
 ]
 
 

@@ -249,7 +249,7 @@ def test_mission_upload_reaches_the_vehicle() -> None:
             MissionItem.takeoff(15.0),
             MissionItem.waypoint(39.4830, -0.3460, 20.0, hold_s=1.0),
             MissionItem.waypoint(39.4835, -0.3465, 25.0),
-            MissionItem(mavlink.MAV_CMD_NAV_LAND),
+            MissionItem(command=mavlink.MAV_CMD_NAV_LAND),
         ]
         await vehicle.upload_mission(items)
         mission = world.vehicles[0].mission

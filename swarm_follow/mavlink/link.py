@@ -575,7 +575,7 @@ class MavlinkLink:
         """
         items = list(items)
         for index, item in enumerate(items):
-            item._check(index)
+            mission.check(item, index)
         count = len(items)
         if count > 0xFFFF:
             raise ValueError(f"a mission has at most 65535 items, got {count}")

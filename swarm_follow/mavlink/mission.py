@@ -2,7 +2,7 @@
 
 Upload: MISSION_COUNT, then the vehicle requests each item (MISSION_REQUEST_INT, answered with
 MISSION_ITEM_INT; legacy MISSION_REQUEST, answered with MISSION_ITEM) and ends with MISSION_ACK
-(https://mavlink.io/en/services/mission.html). The link (:meth:`~swarm_follow.mavlink.link.MavlinkLink.upload_mission`)
+(https://mavlink.io/en/services/mission.html). The item is :class:`swarm_follow.missions.MissionItem`. The link (:meth:`~swarm_follow.mavlink.link.MavlinkLink.upload_mission`)
 holds the lock and the subscription; the exchange itself is here.
 """
 
@@ -11,13 +11,13 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.mavlink.errors import MAVLinkMessage, MissionError, Replies, Send, mission_result_name
+from swarm_follow.missions import MissionItem
 
-__all__ = ["MissionItem", "clear", "upload"]
+__all__ = ["MissionItem", "check", "clear", "upload", "xy_int"]
 
 log = logging.getLogger("swarm_follow.mavlink.link")
 
@@ -41,63 +41,24 @@ _LOCAL_FRAMES = {
 }
 
 
-@dataclass(frozen=True)
-class MissionItem:
-    """One mission item, laid out as QGC WPL 110 lines and MISSION_ITEM are (params 1–7).
+def xy_int(item: MissionItem) -> tuple[int, int]:
+    """x/y as MISSION_ITEM_INT carries them: 1e-7 degrees (global frames), 1e-4 m (local frames), else as is."""
+    if item.frame in _GLOBAL_FRAMES:
+        return round(item.param5 * 1e7), round(item.param6 * 1e7)
+    if item.frame in _LOCAL_FRAMES:
+        return round(item.param5 * 1e4), round(item.param6 * 1e4)
+    return round(item.param5), round(item.param6)
 
-    For global frames ``param5``/``param6`` are latitude/longitude in degrees and ``param7`` the altitude in
-    metres (relative to home for ``MAV_FRAME_GLOBAL_RELATIVE_ALT``); they are sent as 1e-7 degree integers
-    in MISSION_ITEM_INT. For local frames x/y are metres (sent ×1e4), for ``MAV_FRAME_MISSION`` plain values.
-    The item's ``seq`` is its index in the uploaded sequence (ArduPilot: item 0 is home).
-    """
 
-    command: int
-    """MAV_CMD id, e.g. ``MAV_CMD_NAV_WAYPOINT`` (16)."""
-    frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
-    """MAV_FRAME of the coordinates."""
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    param5: float = 0.0
-    """Latitude in degrees for global frames (x otherwise)."""
-    param6: float = 0.0
-    """Longitude in degrees for global frames (y otherwise)."""
-    param7: float = 0.0
-    """Altitude in metres for global frames (z otherwise)."""
-    current: int = 0
-    autocontinue: int = 1
-
-    @classmethod
-    def waypoint(
-        cls, lat_deg: float, lon_deg: float, alt_rel_m: float, *, hold_s: float = 0.0
-    ) -> MissionItem:
-        """A NAV_WAYPOINT at a position, altitude relative to home."""
-        return cls(
-            mavlink.MAV_CMD_NAV_WAYPOINT, param1=hold_s, param5=lat_deg, param6=lon_deg, param7=alt_rel_m
-        )
-
-    @classmethod
-    def takeoff(cls, alt_rel_m: float) -> MissionItem:
-        """A NAV_TAKEOFF to an altitude relative to home (the copter climbs where it stands)."""
-        return cls(mavlink.MAV_CMD_NAV_TAKEOFF, param7=alt_rel_m)
-
-    def _xy_int(self) -> tuple[int, int]:
-        if self.frame in _GLOBAL_FRAMES:
-            return round(self.param5 * 1e7), round(self.param6 * 1e7)
-        if self.frame in _LOCAL_FRAMES:
-            return round(self.param5 * 1e4), round(self.param6 * 1e4)
-        return round(self.param5), round(self.param6)
-
-    def _check(self, index: int) -> None:
-        values = (self.param1, self.param2, self.param3, self.param4, self.param5, self.param6, self.param7)
-        # NaN is allowed in params 1-4 and 7 by MAVLink ("use current/default"), never in x/y.
-        if not (math.isfinite(self.param5) and math.isfinite(self.param6)):
-            raise ValueError(f"mission item {index}: param5/param6 (x/y) must be finite, got {values}")
-        if self.frame in _GLOBAL_FRAMES and not (
-            -90.0 <= self.param5 <= 90.0 and -180.0 <= self.param6 <= 180
-        ):
-            raise ValueError(f"mission item {index}: latitude/longitude out of range: {values[4:6]}")
+def check(item: MissionItem, index: int) -> None:
+    """``ValueError`` naming item ``index`` if it cannot be sent (x/y not finite, latitude/longitude out of
+    range)."""
+    values = (item.param1, item.param2, item.param3, item.param4, item.param5, item.param6, item.param7)
+    # NaN is allowed in params 1-4 and 7 by MAVLink ("use current/default"), never in x/y.
+    if not (math.isfinite(item.param5) and math.isfinite(item.param6)):
+        raise ValueError(f"mission item {index}: param5/param6 (x/y) must be finite, got {values}")
+    if item.frame in _GLOBAL_FRAMES and not (-90.0 <= item.param5 <= 90.0 and -180.0 <= item.param6 <= 180):
+        raise ValueError(f"mission item {index}: latitude/longitude out of range: {values[4:6]}")
 
 
 async def upload(
@@ -145,7 +106,7 @@ async def upload(
             continue
         item = items[seq]
         if msg.get_type() == "MISSION_REQUEST_INT":
-            x, y = item._xy_int()
+            x, y = xy_int(item)
             last_sent = mavlink.MAVLink_mission_item_int_message(
                 ts, tc, seq, item.frame, item.command, item.current, item.autocontinue,
                 item.param1, item.param2, item.param3, item.param4, x, y, item.param7, mission_type,
