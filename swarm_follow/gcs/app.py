@@ -174,8 +174,6 @@ class GcsApp(App[int]):
         self.states = self.station.states
         self.world = world
         """The embedded simulator run by the app (``--sim``), else ``None``."""
-        self.broadcast = broadcast
-        self.forward_specs = list(forward)
         self.forwarder: MavlinkForwarder | None = None
         self.run_folder = RunFolder(log_dir) if log_dir is not None else None
         self._event_file: IO[str] | None = None
@@ -212,14 +210,16 @@ class GcsApp(App[int]):
         events.border_title = "events"
         if self.world is not None:
             self.run_worker(self.world.run(), name="sim", exit_on_error=False)
-        if self.forward_specs:
+        if self.station.forward_specs:
             self.forwarder = MavlinkForwarder([])  # outputs are opened by the task; links attach as they come
             self.station.forwarder = self.forwarder
             self.run_worker(self._forward_task(self.forwarder), name="forward", exit_on_error=False)
         for state in self.states:
             self.run_worker(self._vehicle_task(state), name=f"vehicle-{state.index}", exit_on_error=False)
-        if self.broadcast is not None:
-            self.run_worker(self._broadcast_task(self.broadcast), name="broadcast", exit_on_error=False)
+        if self.station.broadcast is not None:
+            self.run_worker(
+                self._broadcast_task(self.station.broadcast), name="broadcast", exit_on_error=False
+            )
         self.set_interval(self.settings.refresh_period_s, self.refresh_view)
         where = self.run_folder.directory if self.run_folder is not None else "nowhere (no run folder)"
         self.log_event(f"ground station up: {len(self.states)} connection(s); event log in {where}")
@@ -308,12 +308,12 @@ class GcsApp(App[int]):
             subscriber.close()
 
     async def _forward_task(self, forwarder: MavlinkForwarder) -> None:
-        for spec in self.forward_specs:
+        for spec in self.station.forward_specs:
             try:
                 forwarder.outputs.append(await open_connection(spec))
             except (OSError, ConnectionError) as exc:
                 self.log_event(f"forward {spec}: {exc}")
-        self.log_event(f"forwarding MAVLink to {', '.join(self.forward_specs)}")
+        self.log_event(f"forwarding MAVLink to {', '.join(self.station.forward_specs)}")
         await forwarder.run()
 
     # ------------------------------------------------------------------------------------------- model
@@ -328,10 +328,6 @@ class GcsApp(App[int]):
         self._refresh_table()
         self._refresh_plan()
         self._refresh_health(now_s)
-
-    def row_cells(self, state: VehicleState) -> dict[str, str | Text]:
-        """The table cells of one connection (plain strings or styled rich text)."""
-        return {key: _render(cell) for key, cell in self.station.row_cells(state).items()}
 
     def _refresh_table(self) -> None:
         table = self._table
