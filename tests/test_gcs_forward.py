@@ -4,7 +4,6 @@ vehicle through the GCS and can command one of them."""
 from __future__ import annotations
 
 import asyncio
-import socket
 import time
 from pathlib import Path
 from typing import Any
@@ -15,12 +14,7 @@ from pymavlink import mavutil
 from swarm_follow.gcs.app import GcsApp, GcsSettings
 from swarm_follow.gcs.forward import check_forward_spec
 from swarm_follow.sim.world import SimConfig, SimWorld
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from tests.helpers import free_udp_port
 
 
 def _heartbeats(conn: Any, want: set[int], timeout_s: float) -> set[int]:
@@ -53,7 +47,7 @@ def _param_value(conn: Any, sysid: int, name: str, timeout_s: float) -> tuple[fl
 
 
 async def test_second_gcs_receives_every_heartbeat_and_commands_go_back(tmp_path: Path) -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     client = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250, source_component=190)
     world = SimWorld(SimConfig(n_vehicles=3, ready_delay_s=0.0, speedup=2.0, physics_rate_hz=25.0))
     world.vehicles[1].set_param("LAND_SPEED", 77.0)
@@ -85,7 +79,7 @@ async def test_second_gcs_receives_every_heartbeat_and_commands_go_back(tmp_path
             assert world.truth(0).mode != 17 and world.truth(1).mode != 17
             forwarder = app.forwarder
             assert forwarder is not None and forwarder.packets_out > 0 and forwarder.packets_in >= 2
-            assert any("forwarding MAVLink to udpout:127.0.0.1:" in e for e in app.events)
+            assert any("forwarding MAVLink to udpout:127.0.0.1:" in e for e in app.station.events)
     finally:
         client.close()
 
