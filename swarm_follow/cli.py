@@ -675,16 +675,22 @@ def gcs(
     spacing: Annotated[float, typer.Option(help="Formation spacing, m.")] = 50.0,
     takeoff_alt: Annotated[float, typer.Option(help="Altitude of 'arm + take off all', m.")] = 10.0,
     key_file: Annotated[Path | None, typer.Option(help="Pre-shared key of the broadcasts.")] = None,
+    formation_heading: FormationHeading = "master",
+    formation_turn_rate: FormationTurnRate = "auto",
+    max_speed: MaxSpeed = 12.0,
 ) -> None:
-    """The field ground station: every copter's health, the plan view, bulk commands."""
+    """The field ground station: every copter's health, the plan view, bulk commands. With --broadcast, slot
+    errors are measured about the followers' formation frame (give it their --formation-* and --max-speed)."""
     from swarm_follow.gcs.app import run_gcs
 
     _check_positive("--spacing", spacing)
     _check_positive("--takeoff-alt", takeoff_alt)
+    _check_positive("--max-speed", max_speed)
     try:
         code = run_gcs(
             connect or [], sim, forward or [], broadcast, log_dir, formation=formation, spacing_m=spacing,
-            takeoff_alt_m=takeoff_alt, key=_load_key(key_file),
+            takeoff_alt_m=takeoff_alt, key=_load_key(key_file), formation_heading=formation_heading,
+            formation_turn_rate_deg_s=_turn_rate(formation_turn_rate), follower_max_speed_h_m_s=max_speed,
         )  # fmt: skip
     except ValueError as exc:
         fail(str(exc))

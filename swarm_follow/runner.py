@@ -991,7 +991,9 @@ class RealtimeRun:
         offset = 2 if s.backend == "ardupilot" else 0
         connections = [f"tcp:127.0.0.1:{s.base_port + 10 * i + offset}" for i in range(self.plan.n_uavs)]
         settings = GcsSettings(formation=s.formation, spacing_m=s.spacing_m, n_uavs=self.plan.n_uavs,
-                               master_sysid=1, key=s.key)  # fmt: skip
+                               master_sysid=1, key=s.key, formation_heading=s.formation_heading,
+                               formation_turn_rate_deg_s=s.formation_turn_rate_deg_s,
+                               follower_max_speed_h_m_s=s.safety.max_speed_h_m_s)  # fmt: skip
         app = build_app(connections, None, [], s.broadcast, self.folder.directory, settings=settings)
         waiter = asyncio.ensure_future(self.wait_nodes())
         waiter.add_done_callback(lambda _: app.exit())

@@ -514,6 +514,9 @@ def run_gcs(
     takeoff_alt_m: float = 10.0,
     stale_after_s: float = 5.0,
     key: bytes | None = None,
+    formation_heading: str = "master",
+    formation_turn_rate_deg_s: float | None = None,
+    follower_max_speed_h_m_s: float = 12.0,
 ) -> int:
     """``swarm-follow gcs``: run the ground station until the operator quits; returns the exit code.
 
@@ -532,6 +535,9 @@ def run_gcs(
         stale_after_s=stale_after_s,
         amber_after_s=min(2.0, stale_after_s / 2.0),
         key=key,
+        formation_heading=formation_heading,
+        formation_turn_rate_deg_s=formation_turn_rate_deg_s,
+        follower_max_speed_h_m_s=follower_max_speed_h_m_s,
     )
     app = build_app(connect, sim, forward, broadcast, log_dir, settings=settings)
     with log_records_to(app):

@@ -14,10 +14,12 @@ hear better or worse.
 
 Slot error and formation RMS
 ----------------------------
-A follower's slot is the master's position plus its body-frame slot offset rotated by the master's compass
+A follower's slot is the master's position plus its body-frame slot offset rotated by the formation frame's
 heading ψ (:func:`swarm_follow.formations.body_to_ned`); its slot error is the horizontal distance from
-there, on the ground station's telemetry (GLOBAL_POSITION_INT of both vehicles, the master's own heading,
-so a heading wobble at the master swings far slots too). :class:`RmsWindow` keeps (time, error) samples of
+there, on the ground station's telemetry (GLOBAL_POSITION_INT of both vehicles). The frame is the one the
+followers fly (:mod:`swarm_follow.formation_frame`), computed from the master's broadcast packets when the
+ground station hears them (``--broadcast``); without them, the master's own compass heading (so a heading
+wobble at the master swings far slots too). :class:`RmsWindow` keeps (time, error) samples of
 all followers for the last ``window_s`` (10 s) and returns ``sqrt(mean(error²))``.
 
 Plan view

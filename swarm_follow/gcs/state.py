@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Protocol
 
-from swarm_follow import wire
+from swarm_follow import formation_frame, wire
 from swarm_follow.gcs import commands
 from swarm_follow.gcs.model import FormationSpec, PlanMark, RmsWindow, SeqStats, link_level
 from swarm_follow.geo import LocalFrame
@@ -73,9 +73,22 @@ class GcsSettings:
     key: bytes | None = None
     """Pre-shared key of the swarm's broadcast (tagged packets are verified with it)."""
     reconnect_period_s: float = 3.0
+    formation_heading: str = "master"
+    """The followers' ``--formation-heading``: the ground station lays the slots out about the same
+    formation frame they fly, computed from the master's broadcast packets with the same code."""
+    formation_turn_rate_deg_s: float | None = None
+    """The followers' ``--formation-turn-rate`` (None: derived, ``auto``; inf: ungoverned)."""
+    follower_max_speed_h_m_s: float = 12.0
+    """The followers' horizontal speed cap (``--max-speed``): the frame's derived turn limits use it."""
+    follower_max_accel_m_s2: float = 5.0
+    """The followers' acceleration cap."""
 
     def __post_init__(self) -> None:
         FormationSpec(self.formation, self.spacing_m, max(self.n_uavs or 2, 2))  # validates the name/spacing
+        formation_frame.check_frame_options(self.formation_heading, self.formation_turn_rate_deg_s)
+        for cap in ("follower_max_speed_h_m_s", "follower_max_accel_m_s2"):
+            if not getattr(self, cap) > 0:
+                raise ValueError(f"{cap} must be > 0, got {getattr(self, cap)!r}")
         if self.n_uavs is not None and self.n_uavs < 2:
             raise ValueError(f"formation size must be at least 2 UAVs, got {self.n_uavs}")
         if self.master_sysid is not None and not 1 <= self.master_sysid <= 255:
@@ -141,6 +154,13 @@ class GcsState:
         self.forwarder: _Counts | None = None
         """The MAVLink forwarder's packet counts, once forwarding runs."""
         self.frame: LocalFrame | None = None
+        self.formation_frame: formation_frame.FormationFrame | None = None
+        """The followers' formation frame, fed with the master's broadcast packets (None until one)."""
+        self._frame_packet: tuple[float, float] | None = None
+        """(master time, receive time) of the newest master packet the frame took."""
+        self.frame_heading_rad: float | None = None
+        """The frame's heading at the last :meth:`update` (None: no master packet heard; the slots are then
+        laid out about the master's own heading from its telemetry)."""
         self.events: list[str] = []
         """Every event-log line."""
         self.event_sinks: list[Callable[[datetime, str, str], None]] = []
@@ -169,6 +189,37 @@ class GcsState:
             )
         sender.packet = packet
         sender.stats.add(packet.seq, recv_time_s)
+        if packet.role == wire.Role.MASTER and packet.sysid not in self.sysid_collisions:
+            self._feed_frame(packet, recv_time_s)
+
+    def _feed_frame(self, packet: wire.StatePacket, recv_time_s: float) -> None:
+        """Advance the formation frame with one master packet, as every follower does."""
+        if self.formation_frame is None:
+            spec = self.formation_spec()
+            if spec is None:
+                return
+            outer_m = max(math.hypot(r, f) for r, f in spec.offsets_body_m())
+            rate = self.settings.formation_turn_rate_deg_s
+            limits = formation_frame.derived_turn_limits(
+                outer_m,
+                self.settings.follower_max_speed_h_m_s,
+                self.settings.follower_max_accel_m_s2,
+                max_rate_rad_s=None if rate is None else math.radians(rate),
+            )
+            self.formation_frame = formation_frame.FormationFrame(self.settings.formation_heading, limits)
+        accel = packet.has_accel
+        master_time_s = packet.time_boot_ms / 1000.0
+        self.formation_frame.update(
+            master_time_s,
+            packet.heading_rad,
+            packet.heading_rate_rad_s,
+            packet.vel_n_m_s,
+            packet.vel_e_m_s,
+            packet.acc_n_m_s2 if accel else 0.0,
+            packet.acc_e_m_s2 if accel else 0.0,
+        )
+        if self.formation_frame.started:
+            self._frame_packet = (master_time_s, recv_time_s)
 
     # ------------------------------------------------------------------------------------------- model
     def role_of(self, sysid: int | None) -> tuple[str, int | None]:
@@ -215,15 +266,23 @@ class GcsState:
             return None
         pos = master.vehicle.position
         ned = self.ned(master.vehicle)
-        if pos is None or ned is None or not math.isfinite(pos.heading_rad):
+        heading_rad = (
+            pos.heading_rad if pos is not None and self.frame_heading_rad is None else self.frame_heading_rad
+        )
+        if pos is None or ned is None or heading_rad is None or not math.isfinite(heading_rad):
             return None
         try:
-            return spec.slot_ned_m(slot, ned[0], ned[1], pos.heading_rad)
+            return spec.slot_ned_m(slot, ned[0], ned[1], heading_rad)
         except ValueError:
             return None
 
     def update(self, now_s: float) -> None:
-        """Recompute trails, slot errors and the formation RMS from the latest telemetry."""
+        """Recompute the frame's heading, trails, slot errors and the formation RMS from the latest
+        telemetry (``now_s`` on the clock the packets' receive times are on)."""
+        if self.formation_frame is not None and self._frame_packet is not None:
+            master_time_s, recv_time_s = self._frame_packet
+            state = self.formation_frame.at(master_time_s + max(now_s - recv_time_s, 0.0))
+            self.frame_heading_rad = state.heading_rad
         for state in self.states:
             vehicle = state.vehicle
             state.slot_error_m = None
