@@ -135,17 +135,23 @@ def test_run_backend_ardupilot_one_follower(sitl_binary: Path, tmp_path: Path) -
 @pytest.mark.sitl
 @pytest.mark.slow
 @needs_sitl_command
-def test_run_backend_ardupilot_three_followers(sitl_binary: Path, tmp_path: Path) -> None:
-    argv = _run_argv(tmp_path, 3, 5.0, _mission(tmp_path))
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=400)
+def test_run_backend_ardupilot_three_followers_zigzag(sitl_binary: Path, tmp_path: Path) -> None:
+    """Issue 15's flight: 3 followers (slots −100, −50, +50 m) on the shipped zigzag, real time, default law
+    and governed formation frame. Measured 2026-12-17 (V4.7.0-dev, load average 9–14): RMS 0.77 / 0.39 /
+    1.03 m, max 2.96 / 1.49 / 3.68 m, against the formation frame 0.74 / 0.52 / 0.60 m. The bounds hold
+    every follower (not the best one) to about 1.5× of that, for a loaded host; issue 15's target (0.8 m
+    RMS, 3 m max for every follower) is not met by the +50 m slot yet."""
+    argv = _run_argv(tmp_path, 3, 1.0, Path("zigzag"))
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = _summary(tmp_path)
     followers = summary["followers"]
     assert isinstance(followers, dict) and len(followers) == 3
     for name, stats in followers.items():
-        assert stats["rms_error_m"] < 4.0, name
-        assert stats["max_error_m"] < 9.0, name
-        assert stats["min_separation_m"] > 20.0, name
+        assert stats["rms_error_m"] < 1.6, (name, stats["rms_error_m"])
+        assert stats["max_error_m"] < 5.5, (name, stats["max_error_m"])
+        assert stats["rms_error_frame_m"] < 1.2, (name, stats["rms_error_frame_m"])
+        assert stats["min_separation_m"] > 45.0, name
 
 
 async def _wait_for_packet(
