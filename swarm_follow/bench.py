@@ -67,12 +67,16 @@ Checks
 
 Scale (``scale=True``, real time)
 ---------------------------------
-:func:`run_scale` flies 1, 5, 10, 20 followers with :class:`swarm_follow.runner.RealtimeRun` (one process
+:func:`run_scale` flies 1, 5, 10, 20, 50 followers with :class:`swarm_follow.runner.RealtimeRun` (one process
 per drone, real TCP MAVLink and UDP broadcast), samples each process's CPU from ``/proc/<pid>/stat``
 (utime + stime over its lifetime), and meanwhile runs a bare 10 ms asyncio sleep loop in its own process
 as the baseline (this machine pauses processes now and then: a bare 10 ms sleep loop overran by more than 50 ms about 24 times a minute, worst 120 ms). :func:`analyse_scale_run` reads
 the run folder afterwards: p99 control-tick lateness (``tick_lateness_s``) and p99 packet age at the
-follower (``master_age_s``, following phase) against the baseline's p99 lateness.
+follower (``master_age_s``, following phase) against the baseline's p99 lateness, and each follower's peak
+resident memory (``VmHWM`` of ``/proc/<pid>/status``). Before the runs :func:`measure_node_startup` times one
+follower process from spawn to ready. :func:`scale_checks` prints issue 17's real-time targets as checks:
+CPU per follower ≤ 2 % of a core, with 50 followers p99 tick lateness within 10 ms of the bare loop's, and
+the follower's memory and start-up (measured).
 """
 
 from __future__ import annotations
@@ -80,6 +84,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import concurrent.futures
+import contextlib
 import dataclasses
 import inspect
 import math
@@ -148,7 +153,7 @@ COPTER_ACCEL_LIMIT_M_S2 = controllers.CommandLimits().max_accel_m_s2
 """The hardest a follower changes its own velocity command (its command acceleration limit, 5 m/s²)."""
 OVERSHOOT_MIN_SLOT_SPEED_M_S = 1.0
 SLOT_ACCEL_WINDOW_S = 0.5
-SCALE_COUNTS: tuple[int, ...] = (1, 5, 10, 20)
+SCALE_COUNTS: tuple[int, ...] = (1, 5, 10, 20, 50)
 REALTIME_BASE_PORT = 17760
 """Real-time bench runs use their own simulator ports (17760 + 10·i) and broadcast port, so they never mix
 with a ``swarm-follow run`` on the default ports on the same host."""
@@ -1016,7 +1021,7 @@ def _prediction_sweep(
 
 def evaluate_targets(rows: pd.DataFrame) -> list[Check]:
     """Issue 5's targets for the default law (``ffpid`` with ``kalman``) on upv_followme, linear, 50 m,
-    1 follower, plus the virtual-time speed of 1 master + 3 followers."""
+    1 follower, plus issue 17's virtual-time speeds of 1 master + 3 followers and 1 master + 1 follower."""
     law = {"controller": DEFAULT_LAW, "estimator": DEFAULT_ESTIMATOR}
     checks: list[Check] = []
     fine = _select(rows, **law, **_reference(period_s=FINE_PERIOD_S))
@@ -1051,19 +1056,31 @@ def evaluate_targets(rows: pd.DataFrame) -> list[Check]:
         checks.append(_missing("loss_30", claim, "30 % loss and lossless at 0.1 s"))
     late = _rms(rows, **law, **_reference(period_s=FINE_PERIOD_S, latency_s=0.2, jitter_s=0.05))
     checks.append(measured("latency_200ms", "200 ms latency + 50 ms jitter: RMS ≤ 2 m", late, 2.0, "RMS m"))
-    claim = "virtual time ≥ 100× real time for 1 master + 3 followers"
-    three = rows[(rows.get("followers", pd.Series(dtype=float)) == 3)] if not rows.empty else rows
-    if "status" in three:
-        three = three[three["status"].astype(str).eq("ok")]
-    if len(three) and "speed_factor" in three:
-        factor = float(three["speed_factor"].min())
-        detail = f"min {factor:.0f}×, median {float(three['speed_factor'].median()):.0f}× over {len(three)} flights"
-        checks.append(
-            Check("virtual_speed", claim, "PASS" if factor >= 100.0 else "FAIL", detail, factor, 100.0)
-        )
-    else:
-        checks.append(_missing("virtual_speed", claim, "3 followers"))
+    checks.append(speed_check(rows, 3, VIRTUAL_SPEED_TARGET_3, "virtual_speed"))
+    checks.append(speed_check(rows, 1, VIRTUAL_SPEED_TARGET_1, "virtual_speed_1"))
     return checks
+
+
+VIRTUAL_SPEED_TARGET_3 = 100.0
+"""Issue 17: virtual time ≥ 100× real time for 1 master + 3 followers (median over the flights)."""
+VIRTUAL_SPEED_TARGET_1 = 250.0
+"""Issue 17: virtual time ≥ 250× real time for 1 master + 1 follower (median over the flights)."""
+
+
+def speed_check(rows: pd.DataFrame, followers: int, target: float, name: str) -> Check:
+    """The virtual-time speed (sim / wall) of the ok flights with ``followers`` followers: PASS when the
+    median reaches ``target``; the detail gives the median, the minimum and the number of flights."""
+    plural = "s" if followers > 1 else ""
+    claim = f"virtual time ≥ {target:.0f}× real time for 1 master + {followers} follower{plural}"
+    sel = rows[(rows.get("followers", pd.Series(dtype=float)) == followers)] if not rows.empty else rows
+    if "status" in sel:
+        sel = sel[sel["status"].astype(str).eq("ok")]
+    if not len(sel) or "speed_factor" not in sel:
+        return _missing(name, claim, f"{followers} follower{plural}")
+    factor = sel["speed_factor"].astype(float)
+    median = float(factor.median())
+    detail = f"median {median:.0f}×, min {float(factor.min()):.0f}× over {len(sel)} flights (target median ≥ {target:.0f}×)"
+    return Check(name, claim, "PASS" if median >= target else "FAIL", detail, median, target)
 
 
 def _frame_suffix(rate: Any) -> str:
@@ -1600,17 +1617,40 @@ def read_proc_cpu(pid: int, proc_root: Path = Path("/proc")) -> tuple[float, flo
     return (utime + stime) / _CLK_TCK, uptime_s - start / _CLK_TCK
 
 
+def read_proc_rss_mb(pid: int, proc_root: Path = Path("/proc")) -> tuple[float, float] | None:
+    """``(rss_mb, peak_rss_mb)`` of a process (``VmRSS`` and ``VmHWM`` of ``/proc/<pid>/status``, MiB), or
+    None when it is gone."""
+    try:
+        status = (proc_root / str(pid) / "status").read_text()
+    except OSError:
+        return None
+    fields: dict[str, float] = {}
+    for line in status.splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            with contextlib.suppress(ValueError, IndexError):
+                fields[key] = float(value.split()[0]) / 1024.0  # kB
+    if "VmRSS" not in fields:
+        return None
+    return fields["VmRSS"], fields.get("VmHWM", fields["VmRSS"])
+
+
 @dataclass
 class CpuSampler:
-    """Keeps each named process's latest ``(cpu_s, age_s)``; ``cpu_fraction`` = cpu_s / age_s."""
+    """Keeps each named process's latest ``(cpu_s, age_s)``; ``cpu_fraction`` = cpu_s / age_s; and its
+    peak resident memory (``rss_mb``, MiB; NaN where /proc has no status)."""
 
     proc_root: Path = Path("/proc")
     latest: dict[str, tuple[int, float, float]] = field(default_factory=dict)
+    peak_rss_mb: dict[str, float] = field(default_factory=dict)
 
     def sample(self, name: str, pid: int) -> None:
         got = read_proc_cpu(pid, self.proc_root)
         if got is not None:
             self.latest[name] = (pid, got[0], got[1])
+        rss = read_proc_rss_mb(pid, self.proc_root)
+        if rss is not None:
+            self.peak_rss_mb[name] = max(self.peak_rss_mb.get(name, 0.0), rss[1])
 
     def table(self) -> pd.DataFrame:
         return pd.DataFrame(
@@ -1621,10 +1661,11 @@ class CpuSampler:
                     "cpu_s": c,
                     "age_s": a,
                     "cpu_fraction": c / a if a > 0 else math.nan,
+                    "rss_mb": self.peak_rss_mb.get(n, math.nan),
                 }
                 for n, (pid, c, a) in sorted(self.latest.items())
             ],
-            columns=["process", "pid", "cpu_s", "age_s", "cpu_fraction"],
+            columns=["process", "pid", "cpu_s", "age_s", "cpu_fraction", "rss_mb"],
         )
 
 
@@ -1691,6 +1732,9 @@ def analyse_scale_run(run_dir: Path | str) -> dict[str, Any]:
         fol = cpu[cpu["process"].astype(str).str.startswith("follower")]
         out["cpu_follower_mean"] = float(fol["cpu_fraction"].mean()) if len(fol) else math.nan
         out["cpu_follower_max"] = float(fol["cpu_fraction"].max()) if len(fol) else math.nan
+        if "rss_mb" in fol:
+            out["rss_follower_mb"] = float(fol["rss_mb"].mean()) if len(fol) else math.nan
+            out["rss_follower_max_mb"] = float(fol["rss_mb"].max()) if len(fol) else math.nan
         for name in ("master", "simulator"):
             m = cpu[cpu["process"] == name]
             out[f"cpu_{name}"] = float(m["cpu_fraction"].iloc[0]) if len(m) else math.nan
@@ -1703,6 +1747,98 @@ def analyse_scale_run(run_dir: Path | str) -> dict[str, Any]:
             float(np.sum(b > 0.05)) / (b.size * BASELINE_PERIOD_S / 60.0) if b.size else math.nan
         )
     return out
+
+
+STARTUP_READY_TEXT = "state broadcasts unauthenticated"
+"""What ``swarm-follow node follower`` prints (unsigned, on loopback) once it has imported everything and
+checked its options, just before it connects to its flight controller: the end of its start-up."""
+
+
+async def measure_node_startup(
+    port: int = REALTIME_BASE_PORT - 1, broadcast: str = "127.255.255.255:17649", timeout_s: float = 60.0
+) -> dict[str, float]:
+    """Start-up of one follower node process: seconds from spawning ``swarm-follow node follower`` to
+    :data:`STARTUP_READY_TEXT` on its stderr (interpreter, imports, option checks), and its resident memory
+    then (MiB). Its flight controller address (loopback ``port``) has no listener, so it connects to
+    nothing and sends nothing; it is terminated once measured. NaN when the line never came."""
+    started_s = time.perf_counter()
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "swarm_follow", "node", "follower", "--connect", f"tcp:127.0.0.1:{port}",
+        "--slot", "0", "--uavs", "2", "--broadcast", broadcast,
+        stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    out = {"startup_s": math.nan, "startup_rss_mb": math.nan}
+    try:
+        assert process.stderr is not None
+        async with asyncio.timeout(timeout_s):
+            while line := await process.stderr.readline():
+                if STARTUP_READY_TEXT in line.decode(errors="replace"):
+                    out["startup_s"] = time.perf_counter() - started_s
+                    rss = read_proc_rss_mb(process.pid)
+                    if rss is not None:
+                        out["startup_rss_mb"] = rss[0]
+                    break
+    except TimeoutError:
+        pass
+    finally:
+        if process.returncode is None:
+            process.terminate()
+        await process.wait()
+    return out
+
+
+FOLLOWER_CPU_TARGET = 0.02
+"""Issue 17: a follower node ≤ 2 % of a core at 10 Hz control and 10 Hz broadcast."""
+SCALE_TARGET_FOLLOWERS = 50
+LATENESS_MARGIN_S = 0.010
+"""Issue 17: with 50 followers, p99 tick lateness within 10 ms of the bare 10 ms sleep loop's."""
+
+
+def scale_checks(table: pd.DataFrame) -> list[Check]:
+    """Issue 17's real-time targets from a ``bench --scale`` table: CPU per follower (the worst run's mean
+    over its followers), p99 tick lateness with 50 followers against the bare loop measured in that run,
+    and the follower's resident memory and start-up time (measured, no target)."""
+    checks: list[Check] = []
+    ok = table[table["status"].astype(str).eq("ok")] if "status" in table else table
+    claim = f"a follower node ≤ {100 * FOLLOWER_CPU_TARGET:g} % of a core at 10 Hz control and broadcast"
+    cpu = ok["cpu_follower_mean"].dropna() if "cpu_follower_mean" in ok else pd.Series(dtype=float)
+    if len(cpu):
+        worst = float(cpu.max())
+        detail = f"worst run {100 * worst:.1f} % (runs with {', '.join(str(int(n)) for n in ok['followers'])} followers)"
+        status = "PASS" if worst <= FOLLOWER_CPU_TARGET else "FAIL"
+        checks.append(Check("follower_cpu", claim, status, detail, worst, FOLLOWER_CPU_TARGET))
+    else:
+        checks.append(_missing("follower_cpu", claim, "an ok scale run with CPU samples"))
+    n = SCALE_TARGET_FOLLOWERS
+    claim = f"{n} followers in real time: p99 tick lateness ≤ bare 10 ms loop's p99 + {1000 * LATENESS_MARGIN_S:g} ms"
+    big = ok[ok["followers"] == n] if "followers" in ok else ok.iloc[0:0]
+    if len(big) and {"p99_tick_lateness_s", "baseline_p99_lateness_s"} <= set(big.columns):
+        lat, base = float(big["p99_tick_lateness_s"].iloc[0]), float(big["baseline_p99_lateness_s"].iloc[0])
+        excess = lat - base
+        detail = f"p99 {1000 * lat:.1f} ms, bare loop p99 {1000 * base:.1f} ms: {1000 * excess:+.1f} ms"
+        status = "PASS" if math.isfinite(excess) and excess <= LATENESS_MARGIN_S else "FAIL"
+        checks.append(Check("scale_50_lateness", claim, status, detail, excess, LATENESS_MARGIN_S))
+    else:
+        checks.append(_missing("scale_50_lateness", claim, f"an ok run with {n} followers"))
+    for name, col, what, unit, scale in (
+        ("follower_rss", "rss_follower_max_mb", "peak resident memory of a follower node", "MiB", 1.0),
+        (
+            "follower_startup",
+            "startup_s",
+            "start-up of a follower node (spawn to ready to connect)",
+            "s",
+            1.0,
+        ),
+    ):
+        values = table[col].dropna() if col in table else pd.Series(dtype=float)
+        if len(values):
+            v = float(values.max()) * scale
+            checks.append(
+                Check(name, what, "MEASURED", f"{v:.1f} {unit}" if unit == "MiB" else f"{v:.2f} {unit}", v)
+            )
+        else:
+            checks.append(_missing(name, what, col))
+    return checks
 
 
 async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
@@ -1755,6 +1891,10 @@ def run_scale(
     track = missions.load_mission(missions.find_mission(mission))
     duration_s = float(getattr(track, "duration_s", 600.0)) + 300.0
     results: list[dict[str, Any]] = []
+    startup = asyncio.run(measure_node_startup())
+    print(
+        f"follower node start-up: {startup['startup_s']:.2f} s to ready, {startup['startup_rss_mb']:.0f} MiB resident"
+    )
     for n in counts:
         settings = runner.RunSettings(
             followers=int(n),
@@ -1771,7 +1911,7 @@ def run_scale(
         settings.validate()
         started_s = time.perf_counter()
         realtime = runner.RealtimeRun(settings)
-        row: dict[str, Any] = {"followers": int(n), "run_dir": str(realtime.folder.directory)}
+        row: dict[str, Any] = {"followers": int(n), "run_dir": str(realtime.folder.directory), **startup}
         try:
             code = asyncio.run(_scale_one(realtime, duration_s))
             row["status"] = "ok" if code == 0 else f"exit {code}"
@@ -1786,7 +1926,9 @@ def run_scale(
         print(format_scale_row(row))
     table = pd.DataFrame(results)
     table.to_csv(out_dir / "scale.csv", index=False)
-    (out_dir / "scale.md").write_text(scale_markdown(table), encoding="utf-8")
+    checks = scale_checks(table)
+    print(format_checks(checks))
+    (out_dir / "scale.md").write_text(scale_markdown(table, checks), encoding="utf-8")
     return results
 
 
@@ -1809,7 +1951,7 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
     )
 
 
-def scale_markdown(table: pd.DataFrame) -> str:
+def scale_markdown(table: pd.DataFrame, checks: Sequence[Check] = ()) -> str:
     cols = (
         ("followers", "followers", "d"),
         ("p99_tick_lateness_s", "p99 tick lateness s", ".4f"),
@@ -1821,9 +1963,14 @@ def scale_markdown(table: pd.DataFrame) -> str:
         ("cpu_follower_max", "CPU/follower max", ".3f"),
         ("cpu_simulator", "CPU simulator", ".3f"),
         ("cpu_master", "CPU master", ".3f"),
+        ("rss_follower_max_mb", "RSS/follower max MiB", ".0f"),
         ("status", "status", "s"),
     )
-    return "# swarm-follow bench --scale (real time)\n\n" + markdown_table(table, cols)
+    text = "# swarm-follow bench --scale (real time)\n\n" + markdown_table(table, cols)
+    if checks:
+        text += "\n\n| status | check | claim | measured |\n|---|---|---|---|\n"
+        text += "\n".join(f"| {c.status} | {c.name} | {c.claim} | {c.detail} |" for c in checks) + "\n"
+    return text
 
 
 # ============================================================================================ command line
@@ -1870,7 +2017,7 @@ def parse_args(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--quick", action="store_true", help="four flights, about a minute")
     p.add_argument("--full", action="store_true", help="the whole cross product instead of the pruned matrix")
     p.add_argument("--realtime", action="store_true", help="real processes and UDP instead of virtual time")
-    p.add_argument("--scale", action="store_true", help="real-time scale runs: 1, 5, 10, 20 followers")
+    p.add_argument("--scale", action="store_true", help="real-time scale runs: 1, 5, 10, 20, 50 followers")
     p.add_argument(
         "--scale-counts",
         dest="scale_counts",

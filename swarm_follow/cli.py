@@ -592,7 +592,7 @@ def bench(
     quick: Annotated[bool, typer.Option(help="A one-minute subset.")] = False,
     full: Annotated[bool, typer.Option(help="The whole cross product instead of the pruned matrix.")] = False,
     realtime: Annotated[bool, typer.Option(help="Real processes and UDP instead of virtual time.")] = False,
-    scale: Annotated[bool, typer.Option(help="Real-time scale runs (1, 5, 10, 20 followers).")] = False,
+    scale: Annotated[bool, typer.Option(help="Real-time scale runs (1, 5, 10, 20, 50 followers).")] = False,
     scale_counts: Annotated[str, typer.Option(help="Follower counts of the scale runs.")] = "1,5,10,20",
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/bench"),
     workers: Annotated[int, typer.Option(help="Parallel flights (processes).")] = 2,

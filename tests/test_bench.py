@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import socket
 from pathlib import Path
 from typing import Any
 
@@ -230,22 +231,33 @@ def test_reproduction_without_flights_is_not_evaluated() -> None:
 
 
 def test_targets_met_and_not_met() -> None:
+    fast = {"wall_time_s": 1.0}  # 300 s simulated: 300× real time
     good = [
-        _row("ffpid", 0.4, period_s=0.1, max_error_m=1.5),
-        _row("pid", 23.0, period_s=0.1),
-        _row("ffpid", 1.2, period_s=1.0),
-        _row("ffpid", 0.5, period_s=0.1, loss=0.3),
-        _row("ffpid", 1.0, period_s=0.1, latency_s=0.2, jitter_s=0.05),
+        _row("ffpid", 0.4, period_s=0.1, max_error_m=1.5, **fast),
+        _row("pid", 23.0, period_s=0.1, **fast),
+        _row("ffpid", 1.2, period_s=1.0, **fast),
+        _row("ffpid", 0.5, period_s=0.1, loss=0.3, **fast),
+        _row("ffpid", 1.0, period_s=0.1, latency_s=0.2, jitter_s=0.05, **fast),
         _row("ffpid", 0.8, period_s=0.1, followers=3, mission="zigzag", wall_time_s=1.0),
     ]
     checks = bench.evaluate_targets(pd.DataFrame(good))
     assert {c.name: c.status for c in checks} == dict.fromkeys(
-        ["rms_0.1s", "max_0.1s", "vs_pid_10x", "rms_1.0s", "loss_30", "latency_200ms", "virtual_speed"],
+        [
+            "rms_0.1s",
+            "max_0.1s",
+            "vs_pid_10x",
+            "rms_1.0s",
+            "loss_30",
+            "latency_200ms",
+            "virtual_speed",
+            "virtual_speed_1",
+        ],
         "PASS",
     ), bench.format_checks(checks)
     by_name = {c.name: c for c in checks}
     assert math.isclose(by_name["vs_pid_10x"].measured, 23.0 / 0.4)
     assert math.isclose(by_name["virtual_speed"].measured, 300.0)
+    assert math.isclose(by_name["virtual_speed_1"].measured, 300.0)
     bad = [
         _row("ffpid", 0.62, period_s=0.1, max_error_m=2.96),
         _row("pid", 3.0, period_s=0.1),
@@ -258,6 +270,7 @@ def test_targets_met_and_not_met() -> None:
     assert failed["vs_pid_10x"].status == "FAIL" and math.isclose(failed["vs_pid_10x"].measured, 3.0 / 0.62)
     assert failed["loss_30"].status == "FAIL"
     assert failed["virtual_speed"].status == "FAIL"
+    assert failed["virtual_speed_1"].status == "FAIL" and "median 150×" in failed["virtual_speed_1"].detail
     assert failed["rms_1.0s"].status == "NOT EVALUATED"
     assert failed["latency_200ms"].status == "NOT EVALUATED"
 
@@ -456,6 +469,69 @@ def test_cpu_sampler_parses_a_synthetic_proc(tmp_path: Path) -> None:
     tick = bench._CLK_TCK
     assert table["cpu_s"].iloc[0] == pytest.approx(400 / tick)
     assert table["age_s"].iloc[0] == pytest.approx(1000.0 - 90000 / tick)
+    assert math.isnan(table["rss_mb"].iloc[0])  # no status file: no memory figure
+    (tmp_path / "42" / "status").write_text("Name:\tpython\nVmHWM:\t  204800 kB\nVmRSS:\t  102400 kB\n")
+    sampler.sample("follower_2", 42)
+    (tmp_path / "42" / "status").write_text("Name:\tpython\nVmHWM:\t  153600 kB\nVmRSS:\t  102400 kB\n")
+    sampler.sample("follower_2", 42)  # the largest peak seen is kept
+    assert sampler.table()["rss_mb"].iloc[0] == pytest.approx(200.0)
+
+
+def test_read_proc_rss_of_this_process() -> None:
+    got = bench.read_proc_rss_mb(os.getpid())
+    assert got is not None
+    rss_mb, peak_mb = got
+    assert 1.0 < rss_mb <= peak_mb
+    assert bench.read_proc_rss_mb(2**31 - 1) is None
+
+
+def _scale_table(**overrides: Any) -> pd.DataFrame:
+    rows = [
+        {"followers": 1, "status": "ok", "cpu_follower_mean": 0.015, "p99_tick_lateness_s": 0.004,
+         "baseline_p99_lateness_s": 0.003, "rss_follower_max_mb": 80.0, "startup_s": 1.5},
+        {"followers": 50, "status": "ok", "cpu_follower_mean": 0.019, "p99_tick_lateness_s": 0.025,
+         "baseline_p99_lateness_s": 0.020, "rss_follower_max_mb": 82.0, "startup_s": 1.5},
+    ]  # fmt: skip
+    rows[1].update(overrides)
+    return pd.DataFrame(rows)
+
+
+def test_scale_checks_pass_and_fail_with_numbers() -> None:
+    checks = {c.name: c for c in bench.scale_checks(_scale_table())}
+    assert {n: c.status for n, c in checks.items()} == {
+        "follower_cpu": "PASS",
+        "scale_50_lateness": "PASS",
+        "follower_rss": "MEASURED",
+        "follower_startup": "MEASURED",
+    }
+    assert checks["follower_cpu"].measured == pytest.approx(0.019)  # the worst run
+    assert checks["scale_50_lateness"].measured == pytest.approx(0.005)
+    assert (
+        checks["follower_rss"].measured == pytest.approx(82.0) and "82.0 MiB" in checks["follower_rss"].detail
+    )
+    failed = {
+        c.name: c for c in bench.scale_checks(_scale_table(cpu_follower_mean=0.05, p99_tick_lateness_s=0.035))
+    }
+    assert failed["follower_cpu"].status == "FAIL" and "5.0 %" in failed["follower_cpu"].detail
+    assert failed["scale_50_lateness"].status == "FAIL" and "+15.0 ms" in failed["scale_50_lateness"].detail
+    without_50 = {c.name: c for c in bench.scale_checks(_scale_table(status="exit 1"))}
+    assert without_50["scale_50_lateness"].status == "NOT EVALUATED"
+    assert without_50["follower_cpu"].measured == pytest.approx(0.015)  # only the ok runs count
+    text = bench.scale_markdown(_scale_table(), bench.scale_checks(_scale_table()))
+    assert "| PASS | follower_cpu |" in text and "| MEASURED | follower_startup |" in text
+
+
+async def test_node_startup_measures_a_real_follower_process() -> None:
+    # a real `swarm-follow node follower` process, its flight controller port closed: nothing is flown
+    out = await bench.measure_node_startup(port=_free_tcp_port(), broadcast="127.255.255.255:17648")
+    assert math.isfinite(out["startup_s"]) and out["startup_s"] > 0.0  # the ready line came
+    assert out["startup_rss_mb"] > 1.0
+
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def _scale_folder(tmp_path: Path) -> Path:
