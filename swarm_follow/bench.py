@@ -1758,8 +1758,9 @@ async def measure_node_startup(
     port: int = REALTIME_BASE_PORT - 1, broadcast: str = "127.255.255.255:17649", timeout_s: float = 60.0
 ) -> dict[str, float]:
     """Start-up of one follower node process: seconds from spawning ``swarm-follow node follower`` to
-    :data:`STARTUP_READY_TEXT` on its stderr (interpreter, imports, option checks), and its resident memory
-    then (MiB). Its flight controller address (loopback ``port``) has no listener, so it connects to
+    :data:`STARTUP_READY_TEXT` on its stderr (interpreter, imports, option checks; ``startup_s`` wall,
+    ``startup_cpu_s`` its CPU time, which a loaded machine does not stretch), and its resident memory then
+    (``startup_rss_mb``, MiB). Its flight controller address (loopback ``port``) has no listener, so it connects to
     nothing and sends nothing; it is terminated once measured. NaN when the line never came."""
     started_s = time.perf_counter()
     process = await asyncio.create_subprocess_exec(
@@ -1767,16 +1768,18 @@ async def measure_node_startup(
         "--slot", "0", "--uavs", "2", "--broadcast", broadcast,
         stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
     )  # fmt: skip
-    out = {"startup_s": math.nan, "startup_rss_mb": math.nan}
+    out = {"startup_s": math.nan, "startup_cpu_s": math.nan, "startup_rss_mb": math.nan}
     try:
         assert process.stderr is not None
         async with asyncio.timeout(timeout_s):
             while line := await process.stderr.readline():
                 if STARTUP_READY_TEXT in line.decode(errors="replace"):
                     out["startup_s"] = time.perf_counter() - started_s
-                    rss = read_proc_rss_mb(process.pid)
+                    rss, cpu = read_proc_rss_mb(process.pid), read_proc_cpu(process.pid)
                     if rss is not None:
                         out["startup_rss_mb"] = rss[0]
+                    if cpu is not None:
+                        out["startup_cpu_s"] = cpu[0]
                     break
     except TimeoutError:
         pass
@@ -1818,24 +1821,25 @@ def scale_checks(table: pd.DataFrame) -> list[Check]:
         detail = f"p99 {1000 * lat:.1f} ms, bare loop p99 {1000 * base:.1f} ms: {1000 * excess:+.1f} ms"
         status = "PASS" if math.isfinite(excess) and excess <= LATENESS_MARGIN_S else "FAIL"
         checks.append(Check("scale_50_lateness", claim, status, detail, excess, LATENESS_MARGIN_S))
+    elif "followers" in table and (table["followers"] == n).any():
+        status_text = str(table.loc[table["followers"] == n, "status"].iloc[0])
+        checks.append(Check("scale_50_lateness", claim, "FAIL", f"the run with {n} followers: {status_text}"))
     else:
         checks.append(_missing("scale_50_lateness", claim, f"an ok run with {n} followers"))
-    for name, col, what, unit, scale in (
-        ("follower_rss", "rss_follower_max_mb", "peak resident memory of a follower node", "MiB", 1.0),
+    for name, col, what, fmt in (
+        ("follower_rss", "rss_follower_max_mb", "peak resident memory of a follower node", "{:.1f} MiB"),
         (
             "follower_startup",
             "startup_s",
-            "start-up of a follower node (spawn to ready to connect)",
-            "s",
-            1.0,
+            "start-up of a follower node (spawn to ready to connect), wall",
+            "{:.2f} s",
         ),
+        ("follower_startup_cpu", "startup_cpu_s", "start-up of a follower node, its CPU time", "{:.2f} s"),
     ):
         values = table[col].dropna() if col in table else pd.Series(dtype=float)
         if len(values):
-            v = float(values.max()) * scale
-            checks.append(
-                Check(name, what, "MEASURED", f"{v:.1f} {unit}" if unit == "MiB" else f"{v:.2f} {unit}", v)
-            )
+            v = float(values.max())
+            checks.append(Check(name, what, "MEASURED", fmt.format(v), v))
         else:
             checks.append(_missing(name, what, col))
     return checks
@@ -1893,7 +1897,8 @@ def run_scale(
     results: list[dict[str, Any]] = []
     startup = asyncio.run(measure_node_startup())
     print(
-        f"follower node start-up: {startup['startup_s']:.2f} s to ready, {startup['startup_rss_mb']:.0f} MiB resident"
+        f"follower node start-up: {startup['startup_s']:.2f} s to ready ({startup['startup_cpu_s']:.2f} s CPU), "
+        f"{startup['startup_rss_mb']:.0f} MiB resident"
     )
     for n in counts:
         settings = runner.RunSettings(

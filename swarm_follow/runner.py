@@ -29,13 +29,11 @@ import time
 from collections.abc import Callable, Coroutine
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from swarm_follow import (
-    assignment,
     controllers,
     estimation,
     formation_frame,
@@ -49,6 +47,9 @@ from swarm_follow.missions import PilotTrack, WaypointMission
 from swarm_follow.nodes.follower import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
 from swarm_follow.safety import MAX_MASTER_TIMEOUT_S, MAX_PERIOD_S, SafetyConfig, default_master_timeout_s
+
+if TYPE_CHECKING:  # pandas (and scipy, for the slot assignment) load where used: a node process needs neither
+    import pandas as pd
 
 _log = logging.getLogger(__name__)
 
@@ -258,6 +259,8 @@ def plan_swarm(settings: RunSettings) -> SwarmPlan:
     ground_ne = np.array(
         [formations.body_to_ned(r, f, home_heading_rad) for r, f in ground_body], dtype=float
     )
+    from swarm_follow import assignment
+
     chosen = assignment.assign_slots(ground_ne[1:], air_ne[free_slots])
     follower_slots = [free_slots[int(j)] for j in chosen]
     frame = LocalFrame(settings.home[0], settings.home[1], settings.home[2])
@@ -411,6 +414,8 @@ def memory_logs_frames(
     """In-memory node logs (``"master"`` and each follower's sysid → ``MemoryLog``) as frames, with the run
     summary (empty when ``summarise`` is False or the logs cannot be summarised; its separation continued
     from ``truth``, the simulator's record, where a follower's log stopped)."""
+    import pandas as pd
+
     master_df = pd.DataFrame(logs["master"].rows)
     follower_dfs = {name: pd.DataFrame(log.rows) for name, log in logs.items() if name != "master"}
     summary: dict[str, dict[str, Any]] = {}
@@ -469,6 +474,8 @@ async def fly_virtual_async(
     ``time_limit_s`` is set. ``stop_on_sigint``: Ctrl-C stops the flight the same way (``interrupted``),
     keeping the logs flown so far.
     """
+    import pandas as pd
+
     from swarm_follow.clock import Clock
     from swarm_follow.mavlink.vehicle import Vehicle
     from swarm_follow.nodes.common import MemoryLog, NodeIO

@@ -488,9 +488,9 @@ def test_read_proc_rss_of_this_process() -> None:
 def _scale_table(**overrides: Any) -> pd.DataFrame:
     rows = [
         {"followers": 1, "status": "ok", "cpu_follower_mean": 0.015, "p99_tick_lateness_s": 0.004,
-         "baseline_p99_lateness_s": 0.003, "rss_follower_max_mb": 80.0, "startup_s": 1.5},
+         "baseline_p99_lateness_s": 0.003, "rss_follower_max_mb": 80.0, "startup_s": 1.5, "startup_cpu_s": 1.2},
         {"followers": 50, "status": "ok", "cpu_follower_mean": 0.019, "p99_tick_lateness_s": 0.025,
-         "baseline_p99_lateness_s": 0.020, "rss_follower_max_mb": 82.0, "startup_s": 1.5},
+         "baseline_p99_lateness_s": 0.020, "rss_follower_max_mb": 82.0, "startup_s": 1.5, "startup_cpu_s": 1.2},
     ]  # fmt: skip
     rows[1].update(overrides)
     return pd.DataFrame(rows)
@@ -503,6 +503,7 @@ def test_scale_checks_pass_and_fail_with_numbers() -> None:
         "scale_50_lateness": "PASS",
         "follower_rss": "MEASURED",
         "follower_startup": "MEASURED",
+        "follower_startup_cpu": "MEASURED",
     }
     assert checks["follower_cpu"].measured == pytest.approx(0.019)  # the worst run
     assert checks["scale_50_lateness"].measured == pytest.approx(0.005)
@@ -514,9 +515,13 @@ def test_scale_checks_pass_and_fail_with_numbers() -> None:
     }
     assert failed["follower_cpu"].status == "FAIL" and "5.0 %" in failed["follower_cpu"].detail
     assert failed["scale_50_lateness"].status == "FAIL" and "+15.0 ms" in failed["scale_50_lateness"].detail
-    without_50 = {c.name: c for c in bench.scale_checks(_scale_table(status="exit 1"))}
+    broken_50 = {c.name: c for c in bench.scale_checks(_scale_table(status="exit 1"))}
+    assert (
+        broken_50["scale_50_lateness"].status == "FAIL" and "exit 1" in broken_50["scale_50_lateness"].detail
+    )
+    assert broken_50["follower_cpu"].measured == pytest.approx(0.015)  # only the ok runs count
+    without_50 = {c.name: c for c in bench.scale_checks(_scale_table(followers=20))}
     assert without_50["scale_50_lateness"].status == "NOT EVALUATED"
-    assert without_50["follower_cpu"].measured == pytest.approx(0.015)  # only the ok runs count
     text = bench.scale_markdown(_scale_table(), bench.scale_checks(_scale_table()))
     assert "| PASS | follower_cpu |" in text and "| MEASURED | follower_startup |" in text
 
@@ -525,7 +530,7 @@ async def test_node_startup_measures_a_real_follower_process() -> None:
     # a real `swarm-follow node follower` process, its flight controller port closed: nothing is flown
     out = await bench.measure_node_startup(port=_free_tcp_port(), broadcast="127.255.255.255:17648")
     assert math.isfinite(out["startup_s"]) and out["startup_s"] > 0.0  # the ready line came
-    assert out["startup_rss_mb"] > 1.0
+    assert out["startup_rss_mb"] > 1.0 and out["startup_cpu_s"] > 0.0
 
 
 def _free_tcp_port() -> int:
