@@ -465,9 +465,9 @@ def euler_yaw_rate_rad_s(roll_rad: Any, pitch_rad: Any, body_q_rad_s: Any, body_
     """The heading's rate ψ̇ = (q sinφ + r cosφ) / cosθ from ATTITUDE's roll, pitch, pitchspeed (q) and
     yawspeed (r) (see "Attitude rates" in the module docstring). |cos θ| is floored at
     :data:`MIN_COS_PITCH`, keeping its sign."""
-    if type(roll_rad) is float and type(pitch_rad) is float and type(body_q_rad_s) is float:
-        if type(body_r_rad_s) is float:  # the common case (one ATTITUDE): the same math on Python floats
-            return _euler_yaw_rate_scalar(roll_rad, pitch_rad, body_q_rad_s, body_r_rad_s)
+    if all(type(v) is float for v in (roll_rad, pitch_rad, body_q_rad_s, body_r_rad_s)):
+        # the common case (one ATTITUDE): the same math on Python floats, bit-identical, ~30× cheaper here
+        return _euler_yaw_rate_scalar(roll_rad, pitch_rad, body_q_rad_s, body_r_rad_s)
     scalar = _is_scalar(roll_rad, pitch_rad, body_q_rad_s, body_r_rad_s)
     phi = _as_array("roll_rad", roll_rad)
     cos_theta = np.cos(_as_array("pitch_rad", pitch_rad))
@@ -478,7 +478,12 @@ def euler_yaw_rate_rad_s(roll_rad: Any, pitch_rad: Any, body_q_rad_s: Any, body_
 
 
 def _euler_yaw_rate_scalar(roll_rad: float, pitch_rad: float, q: float, r: float) -> float:
-    for name, value in (("roll_rad", roll_rad), ("pitch_rad", pitch_rad), ("body_q_rad_s", q), ("body_r_rad_s", r)):
+    for name, value in (
+        ("roll_rad", roll_rad),
+        ("pitch_rad", pitch_rad),
+        ("body_q_rad_s", q),
+        ("body_r_rad_s", r),
+    ):
         if not math.isfinite(value):
             raise GeoError(f"{name} must be finite, got {value!r}")
     cos_theta = math.cos(pitch_rad)
