@@ -477,15 +477,19 @@ def euler_yaw_rate_rad_s(roll_rad: Any, pitch_rad: Any, body_q_rad_s: Any, body_
     return _out((q * np.sin(phi) + r * np.cos(phi)) / cos_theta, scalar)
 
 
-def _euler_yaw_rate_scalar(roll_rad: float, pitch_rad: float, q: float, r: float) -> float:
-    for name, value in (
-        ("roll_rad", roll_rad),
-        ("pitch_rad", pitch_rad),
-        ("body_q_rad_s", q),
-        ("body_r_rad_s", r),
-    ):
+def _check_finite(names: tuple[str, ...], values: tuple[float, ...]) -> None:
+    """GeoError naming the first non-finite value."""
+    for name, value in zip(names, values, strict=True):
         if not math.isfinite(value):
             raise GeoError(f"{name} must be finite, got {value!r}")
+
+
+_EULER_RATE_ARGS = ("roll_rad", "pitch_rad", "body_q_rad_s", "body_r_rad_s")
+_BODY_RATES_ARGS = ("roll_rad", "pitch_rad", "roll_rate_rad_s", "pitch_rate_rad_s", "yaw_rate_rad_s")
+
+
+def _euler_yaw_rate_scalar(roll_rad: float, pitch_rad: float, q: float, r: float) -> float:
+    _check_finite(_EULER_RATE_ARGS, (roll_rad, pitch_rad, q, r))
     cos_theta = math.cos(pitch_rad)
     if abs(cos_theta) < MIN_COS_PITCH:
         cos_theta = math.copysign(MIN_COS_PITCH, cos_theta)
@@ -498,15 +502,7 @@ def body_rates_rad_s(
     """Body-frame rates (p, q, r), as ATTITUDE's rollspeed, pitchspeed, yawspeed, of a body whose Euler
     angles φ, θ change at φ̇, θ̇ and whose heading changes at ψ̇ (the inverse of
     :func:`euler_yaw_rate_rad_s`; see the module docstring)."""
-    for name, value in (
-        ("roll_rad", roll_rad),
-        ("pitch_rad", pitch_rad),
-        ("roll_rate_rad_s", roll_rate_rad_s),
-        ("pitch_rate_rad_s", pitch_rate_rad_s),
-        ("yaw_rate_rad_s", yaw_rate_rad_s),
-    ):
-        if not math.isfinite(value):
-            raise GeoError(f"{name} must be finite, got {value!r}")
+    _check_finite(_BODY_RATES_ARGS, (roll_rad, pitch_rad, roll_rate_rad_s, pitch_rate_rad_s, yaw_rate_rad_s))
     sin_phi, cos_phi = math.sin(roll_rad), math.cos(roll_rad)
     sin_theta, cos_theta = math.sin(pitch_rad), math.cos(pitch_rad)
     p = roll_rate_rad_s - yaw_rate_rad_s * sin_theta
