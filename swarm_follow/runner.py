@@ -626,6 +626,12 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
     The run folder is created (so proven writable) before the flight. Exit code 0 when every node landed,
     1 when one failed, 1 with a line saying so when the time limit stopped the flight, 130 on Ctrl-C (the
     flight so far is written first)."""
+    # What the flight loads lazily (pandas, scipy for the slot assignment) is loaded before the run folder
+    # exists, so the flight (and its Ctrl-C handler) starts right after the folder appears.
+    import pandas  # noqa: F401
+
+    from swarm_follow import assignment  # noqa: F401
+
     folder = runlog.RunFolder(settings.log_root, name=f"{settings.formation}_virtual")
     result = fly_virtual(settings, max_sim_time_s=max_sim_time_s, stop_on_sigint=True)
     result.master.to_csv(folder.path(runlog.MASTER_LOG), index=False)
