@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import socket
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ import pandas as pd
 import pytest
 
 from swarm_follow import bench, runlog
+from tests.helpers import free_base_port
 
 # ----------------------------------------------------------------------------------------------- matrix
 
@@ -528,15 +528,9 @@ def test_scale_checks_pass_and_fail_with_numbers() -> None:
 
 async def test_node_startup_measures_a_real_follower_process() -> None:
     # a real `swarm-follow node follower` process, its flight controller port closed: nothing is flown
-    out = await bench.measure_node_startup(port=_free_tcp_port(), broadcast="127.255.255.255:17648")
+    out = await bench.measure_node_startup(port=free_base_port(1), broadcast="127.255.255.255:17648")
     assert math.isfinite(out["startup_s"]) and out["startup_s"] > 0.0  # the ready line came
     assert out["startup_rss_mb"] > 1.0 and out["startup_cpu_s"] > 0.0
-
-
-def _free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _scale_folder(tmp_path: Path) -> Path:

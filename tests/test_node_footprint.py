@@ -6,24 +6,18 @@ import log is read up to the line it prints just before it connects (nothing is 
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 
 from swarm_follow.bench import STARTUP_READY_TEXT
+from tests.helpers import free_base_port
 
 HEAVY = ("pandas", "scipy", "matplotlib", "control", "filterpy", "textual")
 
 
-def _closed_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def test_follower_node_process_imports_no_heavy_library() -> None:
     argv = [sys.executable, "-X", "importtime", "-m", "swarm_follow", "node", "follower"]
-    argv += ["--connect", f"tcp:127.0.0.1:{_closed_tcp_port()}", "--slot", "0", "--uavs", "2"]
+    argv += ["--connect", f"tcp:127.0.0.1:{free_base_port(1)}", "--slot", "0", "--uavs", "2"]
     argv += ["--broadcast", "127.255.255.255:17646"]
     process = subprocess.Popen(
         argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
