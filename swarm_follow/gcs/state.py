@@ -281,8 +281,8 @@ class GcsState:
         telemetry (``now_s`` on the clock the packets' receive times are on)."""
         if self.formation_frame is not None and self._frame_packet is not None:
             master_time_s, recv_time_s = self._frame_packet
-            state = self.formation_frame.at(master_time_s + max(now_s - recv_time_s, 0.0))
-            self.frame_heading_rad = state.heading_rad
+            frame_now = self.formation_frame.at(master_time_s + max(now_s - recv_time_s, 0.0))
+            self.frame_heading_rad = frame_now.heading_rad
         for state in self.states:
             vehicle = state.vehicle
             state.slot_error_m = None
