@@ -79,11 +79,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import concurrent.futures
 import dataclasses
 import inspect
 import math
-import multiprocessing
 import os
 import re
 import sys
@@ -96,7 +94,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from swarm_follow import controllers, estimation, metrics, missions, runlog, runner
+from swarm_follow import controllers, estimation, executors, metrics, missions, runlog, runner
 
 __all__ = [
     "BenchError",
@@ -716,12 +714,13 @@ def outcome_from_logs(
     return FlightOutcome(row=row, follower_rows=follower_rows, series=series)
 
 
-def fly_spec(spec: FlightSpec) -> FlightOutcome:
+def fly_spec(spec: FlightSpec, **overrides: Any) -> FlightOutcome:
     """Fly one spec in virtual time (in this process) and analyse it. Never raises: a flight that cannot
-    be flown comes back with ``status`` skipped or failed and the reason in ``message``."""
+    be flown comes back with ``status`` skipped or failed and the reason in ``message``. ``overrides``
+    go to :meth:`FlightSpec.settings` (e.g. the take-off altitude, a mission file)."""
     started_s = time.perf_counter()
     try:
-        settings = spec.settings()
+        settings = spec.settings(**overrides)
     except BenchError as exc:
         return _empty_outcome(spec, "skipped", str(exc))
     try:
@@ -1337,8 +1336,10 @@ def _run_flights(
     workers: int,
     on_done: Callable[[FlightOutcome], None],
     flyer: Callable[[FlightSpec], FlightOutcome] = fly_spec,
+    executor: executors.Executor | None = None,
 ) -> list[FlightOutcome]:
-    """Fly every spec (``workers`` processes; 1 = in this process) with a progress bar."""
+    """Fly every spec with a progress bar, on ``executor`` (default: a local pool of ``workers`` processes;
+    1 = in this process)."""
     from rich.console import Console
     from rich.progress import (
         BarColumn,
@@ -1374,24 +1375,16 @@ def _run_flights(
             progress.advance(task)
             on_done(outcome)
 
-        if workers <= 1 or len(specs) <= 1:
-            for spec in specs:
-                done(flyer(spec))
-        else:
-            context = multiprocessing.get_context("spawn")
-            with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-                futures = {pool.submit(flyer, spec): spec for spec in specs}
-                try:
-                    for future in concurrent.futures.as_completed(futures):
-                        try:
-                            done(future.result())
-                        except Exception as exc:  # a crashed worker: record, go on
-                            spec = futures[future]
-                            done(_empty_outcome(spec, "failed", f"worker: {describe_exception(exc)}"))
-                except KeyboardInterrupt:
-                    for future in futures:
-                        future.cancel()
-                    raise
+        own = executor is None
+        pool = executors.LocalExecutor(workers) if executor is None else executor
+        try:
+            for i, result in pool.imap_unordered(flyer, specs):
+                if isinstance(result, BaseException):  # a crashed worker: record, go on
+                    result = _empty_outcome(specs[i], "failed", f"worker: {describe_exception(result)}")
+                done(result)
+        finally:
+            if own:
+                pool.close()
     return [outcomes[s.flight_id] for s in specs if s.flight_id in outcomes]
 
 
@@ -1463,6 +1456,8 @@ def run_bench(
     scale_counts: Sequence[int] = SCALE_COUNTS,
     resume: bool = False,
     backend: str = "embedded",
+    executor: str = "local",
+    address: str | None = None,
 ) -> int:
     """``swarm-follow bench``: fly the matrix, write the outputs, print the checks. Returns the exit code:
     0 when every flight flew (targets not met are results, not errors), 1 if any failed, 2 on bad settings.
@@ -1470,7 +1465,9 @@ def run_bench(
     ``realtime``: the same matrix over real processes (:class:`swarm_follow.runner.RealtimeRun`), one flight
     at a time; flights with loss or latency (modelled in virtual time only) are skipped. ``scale``: the
     real-time scale runs (:func:`run_scale`) instead of the matrix. ``resume``: keep the flights already in
-    ``out_dir``'s flights.csv (ok or failed; skipped ones are flown again) and fly only the others."""
+    ``out_dir``'s flights.csv (ok or failed; skipped ones are flown again) and fly only the others.
+    ``executor``/``address``: where the virtual-time flights run (:mod:`swarm_follow.executors`: a local
+    pool of ``workers`` processes, or Ray)."""
     out = Path(out_dir)
     try:
         if scale:
@@ -1531,11 +1528,18 @@ def run_bench(
         pd.DataFrame([o.row for o in done]).to_csv(out / FLIGHTS_CSV, index=False)
 
     try:
-        outcomes = [*previous.values(), *_run_flights(specs, workers, partial, flyer)]
+        pool = executors.make_executor("local" if flyer is not fly_spec else executor, workers, address)
+    except executors.ExecutorError as exc:
+        print(f"swarm-follow bench: {exc}", file=sys.stderr)
+        return 2
+    try:
+        outcomes = [*previous.values(), *_run_flights(specs, workers, partial, flyer, pool)]
     except KeyboardInterrupt:
         print("bench interrupted: writing the flights done so far", file=sys.stderr)
         finish_bench(done, out)
         return 130
+    finally:
+        pool.close()
     finish_bench(outcomes, out)
     return 0 if all(o.row["status"] in ("ok", "skipped") for o in outcomes) else 1
 

@@ -59,6 +59,7 @@ __all__ = [
     "FfPidController",
     "FollowMeController",
     "OwnState",
+    "ParamRange",
     "PredictController",
     "SlotTarget",
     "ThesisPidController",
@@ -66,6 +67,7 @@ __all__ = [
     "controller_names",
     "limit_velocity",
     "make_controller",
+    "param_ranges",
     "slot_target",
 ]
 
@@ -616,6 +618,58 @@ _CONTROLLER_CLASSES: dict[str, type] = {
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = dict(_CONTROLLER_CLASSES)
 """Controller factories by name (``ffpid`` is the project's default)."""
+
+
+@dataclass(frozen=True)
+class ParamRange:
+    """The search range of one law parameter (``swarm-follow tune``): ``low ≤ value ≤ high``, sampled on a
+    log scale when ``log`` (then ``low > 0``)."""
+
+    low: float
+    high: float
+    log: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
+            raise ValueError(f"a parameter range needs finite low < high, got {self.low}..{self.high}")
+        if self.log and self.low <= 0.0:
+            raise ValueError(f"a log-scale range needs low > 0, got {self.low}")
+
+
+_PID_AXIS_RANGES: dict[str, ParamRange] = {
+    "ki_ne": ParamRange(0.0, 0.5),
+    "kd_ne": ParamRange(0.0, 1.0),
+    "ki_d": ParamRange(0.0, 0.5),
+    "kd_d": ParamRange(0.0, 1.0),
+}
+
+TUNING_RANGES: dict[str, dict[str, ParamRange]] = {
+    "followme": {},
+    "predict": {"prediction_s": ParamRange(0.0, 3.0)},
+    "velocity": {"prediction_s": ParamRange(0.25, 3.0)},
+    "pid": {
+        "kp_ne": ParamRange(0.05, 2.0, log=True),
+        "kp_d": ParamRange(0.05, 2.0, log=True),
+        **_PID_AXIS_RANGES,
+        "prediction_s": ParamRange(0.0, 3.0),
+    },
+    "ffpid": {
+        "kp_ne": ParamRange(0.3, 3.0, log=True),
+        "kp_d": ParamRange(0.3, 3.0, log=True),
+        **_PID_AXIS_RANGES,
+        "i_zone_m": ParamRange(0.2, 3.0),
+    },
+}
+"""What ``swarm-follow tune`` searches for each law: parameter → range (every name is one of the law's
+keyword parameters; a law with none here cannot be tuned). ``ffpid``'s ranges hold its designed defaults
+(:data:`swarm_follow.gains.DEFAULT_GAINS`, i_zone 1 m) well inside; ``pid``'s hold the thesis' gains."""
+
+
+def param_ranges(name: str) -> dict[str, ParamRange]:
+    """The tuning ranges of a law (empty: nothing to tune). ValueError on an unknown law."""
+    controller_params(name)
+    return dict(TUNING_RANGES.get(name, {}))
+
 
 DEFAULT_CONTROLLER = "ffpid"
 
