@@ -76,6 +76,13 @@ LawParams = Annotated[
     list[str] | None,
     typer.Option(help="A follower-law parameter NAME=VALUE (repeatable; `swarm-follow laws`)."),
 ]
+LawParamsFile = Annotated[
+    Path | None,
+    typer.Option(
+        help="A JSON file of follower-law parameters (tune's best.json, or {NAME: VALUE}); "
+        "--controller-param overrides it."
+    ),
+]
 EstimatorParams = Annotated[
     list[str] | None, typer.Option(help="An estimator parameter NAME=VALUE (repeatable).")
 ]
@@ -141,6 +148,19 @@ def _master_timeout(master_timeout: float | None, period: float, speedup: float 
     except ValueError as exc:
         fail(str(exc))
     return master_timeout_default_s(period, speedup) if master_timeout is None else master_timeout
+
+
+def _law_params(controller: str, params_file: Path | None, pairs: list[str] | None) -> dict[str, float]:
+    """``--controller-params FILE`` then ``--controller-param NAME=VALUE`` (which wins)."""
+    out: dict[str, float] = {}
+    if params_file is not None:
+        from swarm_follow.lawparams import LawParamsError, load_controller_params
+
+        try:
+            out = load_controller_params(params_file, controller)
+        except LawParamsError as exc:
+            fail(f"--controller-params: {exc}")
+    return {**out, **_params("--controller-param", pairs)}
 
 
 def _params(option: str, pairs: list[str] | None) -> dict[str, float]:
@@ -268,6 +288,7 @@ def run(
     formation_heading: FormationHeading = "master",
     formation_turn_rate: FormationTurnRate = "inf",
     controller_param: LawParams = None,
+    controller_params: LawParamsFile = None,
     estimator_param: EstimatorParams = None,
     sim_param: SimParams = None,
 ) -> None:
@@ -317,7 +338,7 @@ def run(
         master_timeout_s=_master_timeout(master_timeout, period, speedup),
         lost_action=lost_action,
         lost_action_after_s=lost_action_after,
-        controller_params=_params("--controller-param", controller_param),
+        controller_params=_law_params(controller, controller_params, controller_param),
         estimator_params=_params("--estimator-param", estimator_param),
         landing_spacing_m=landing_spacing,
         formation_heading=formation_heading,
@@ -421,6 +442,7 @@ def node_follower(
     formation_heading: FormationHeading = "master",
     formation_turn_rate: FormationTurnRate = "inf",
     controller_param: LawParams = None,
+    controller_params: LawParamsFile = None,
     estimator_param: EstimatorParams = None,
     takeoff_alt: Annotated[float, typer.Option(help="Take-off altitude, m.")] = 20.0,
     no_takeoff: Annotated[bool, typer.Option(help="The copter is already flying: don't arm or take off.")] = (
@@ -478,7 +500,7 @@ def node_follower(
             lost_action_after_s=lost_action_after,
             publish_period_s=period,
             safety=safety_config,
-            controller_params=_params("--controller-param", controller_param),
+            controller_params=_law_params(controller, controller_params, controller_param),
             estimator_params=_params("--estimator-param", estimator_param),
             landing_spacing_m=landing_spacing,
             formation_heading=formation_heading,
@@ -672,7 +694,7 @@ def tune(
     train_followers: Annotated[int, typer.Option(help="Followers per training flight.")] = 1,
     excerpt: Annotated[
         float, typer.Option(help="Training flights fly the first S seconds of each mission (0: all).")
-    ] = 40.0,
+    ] = 30.0,
     heldout_missions: Annotated[
         str, typer.Option(help="Held-out missions (flown whole).")
     ] = "rotation,aggressive",
@@ -680,7 +702,12 @@ def tune(
     heldout_loss: Annotated[str, typer.Option(help="Held-out packet losses, percent.")] = "10",
     heldout_latency: Annotated[str, typer.Option(help="Held-out broadcast latencies, s.")] = "0",
     heldout_followers: Annotated[int, typer.Option(help="Followers per held-out flight.")] = 1,
-    spacing: Annotated[float, typer.Option(help="Formation spacing, m.")] = 50.0,
+    train_spacing: Annotated[
+        float, typer.Option(help="Formation spacing of the training flights, m.")
+    ] = 15.0,
+    heldout_spacing: Annotated[
+        float, typer.Option(help="Formation spacing of the held-out flights, m.")
+    ] = 50.0,
     parallel_trials: Annotated[
         int, typer.Option(help="Trials flown side by side (part of the study: fixed seed, same result).")
     ] = 4,
@@ -716,7 +743,8 @@ def tune(
             train_followers=train_followers, excerpt_s=excerpt,
             heldout_missions=tuple(axes["heldout"][0]), heldout_periods_s=tuple(axes["heldout"][1]),
             heldout_losses=tuple(axes["heldout"][2]), heldout_latencies_s=tuple(axes["heldout"][3]),
-            heldout_followers=heldout_followers, spacing_m=spacing, parallel_trials=parallel_trials,
+            heldout_followers=heldout_followers, train_spacing_m=train_spacing, heldout_spacing_m=heldout_spacing,
+            parallel_trials=parallel_trials,
             prune=not no_prune,
         )  # fmt: skip
         tune_module.run_tune(cfg, out, executor=executor, workers=workers, address=address, quiet=quiet)

@@ -12,11 +12,12 @@ that is unstable, or has no positive gain or phase margin, is **rejected** witho
 flight the running mean is reported to Optuna's pruner (a percentile pruner: a trial worse than the best
 quarter of the completed ones at the same flight stops there), and a flight whose smallest separation
 falls below ``min_separation_m`` makes the trial infeasible (a constraint of the TPE sampler) and stops it.
-The first trial of a new study flies the law's current defaults, so the search starts from them.
+The first trial of a new study flies the law's current defaults, so the search starts from them (and
+their training figures are that trial's).
 
 Training flights are mission **excerpts** (the first ``excerpt_s`` seconds of a pilot track, then a 2 s
-ramp to a hover) flown with a low take-off (10 m) and cut ``PREAMBLE_ALLOWANCE_S`` after the excerpt's
-planned end: the take-off, the join and the landing, which the metrics never see, are most of a full
+ramp to a hover) flown with a low take-off (10 m), at a short spacing (``TRAIN_SPACING_M``) and cut
+``PREAMBLE_ALLOWANCE_S`` after the excerpt's planned end: the take-off, the join and the landing, which the metrics never see, are most of a full
 flight's simulated time. A flight whose mission had not ended by then (a follower that never joined
 holds the master in its formation phase) counts as failed.
 
@@ -90,13 +91,21 @@ DEFAULT_TRAIN_LOSSES: tuple[float, ...] = (0.0, 0.2)
 DEFAULT_HELDOUT_MISSIONS: tuple[str, ...] = ("rotation", "aggressive")
 DEFAULT_HELDOUT_PERIODS_S: tuple[float, ...] = (0.2, 1.0)
 DEFAULT_HELDOUT_LOSSES: tuple[float, ...] = (0.1,)
-DEFAULT_EXCERPT_S = 40.0
+DEFAULT_EXCERPT_S = 30.0
 DEFAULT_MIN_SEPARATION_M = 5.0
 DEFAULT_PARALLEL_TRIALS = 4
 TRAIN_TAKEOFF_ALT_M = 10.0
 """Take-off altitude of the training flights (the metrics cover the mission phase only)."""
-PREAMBLE_ALLOWANCE_S = 60.0
-"""Simulated seconds a training flight gets beyond its excerpt (take-off, join, settle)."""
+PREAMBLE_ALLOWANCE_S = 50.0
+"""Simulated seconds a training flight gets beyond its excerpt: the take-off, the join and the settle
+(41 s at 50 m spacing on this simulator, 34 s at 15 m), plus the start of the hover after the mission."""
+TRAIN_SPACING_M = 15.0
+"""Formation spacing of the training flights. The default training missions fly at a constant heading, so
+the slot moves with the master whatever its offset and the slot error does not depend on the spacing; a
+short one shortens the join. The held-out flights use the run's default spacing (50 m)."""
+MIN_GAIN_MARGIN_DB = 6.0
+MIN_PHASE_MARGIN_DEG = 30.0
+"""Gains whose loop model has less gain or phase margin than these are rejected before they fly."""
 EXCERPT_RAMP_S = 2.0
 PENALTY = 1.0e3
 """The value of a rejected or failed trial (an infeasible one in the sampler's eyes anyway)."""
@@ -177,7 +186,8 @@ class TuneConfig:
     heldout_losses: tuple[float, ...] = DEFAULT_HELDOUT_LOSSES
     heldout_latencies_s: tuple[float, ...] = (0.0,)
     heldout_followers: int = 1
-    spacing_m: float = bench.SPACING_M
+    train_spacing_m: float = TRAIN_SPACING_M
+    heldout_spacing_m: float = bench.SPACING_M
     parallel_trials: int = DEFAULT_PARALLEL_TRIALS
     prune: bool = True
 
@@ -219,8 +229,13 @@ class TuneConfig:
                 )
             except bench.BenchError as exc:
                 raise TuneError(f"{which} set: {exc}".replace("bench: ", "")) from None
-        if not (math.isfinite(self.spacing_m) and self.spacing_m > 0.0):
-            raise TuneError(f"--spacing must be > 0 m, got {self.spacing_m}")
+        for which in ("train", "heldout"):
+            spacing_m = getattr(self, f"{which}_spacing_m")
+            if not (math.isfinite(spacing_m) and spacing_m > self.objective.min_separation_m):
+                raise TuneError(
+                    f"--{which}-spacing must be more than --min-separation "
+                    f"({self.objective.min_separation_m:g} m), got {spacing_m:g}"
+                )
 
     def describe(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -341,7 +356,7 @@ def _flights(cfg: TuneConfig, which: str, params: Mapping[str, float], *, excerp
                         followers=getattr(cfg, f"{which}_followers"),
                         params=normalized,
                         seed=cfg.seed,
-                        spacing_m=cfg.spacing_m,
+                        spacing_m=getattr(cfg, f"{which}_spacing_m"),
                     )
                     out.append(TuneFlight(spec, excerpt_s=(cfg.excerpt_s or None) if excerpt else None))
     return out
@@ -376,7 +391,8 @@ def law_margins(
     controller: str, params: Mapping[str, float], sample_period_s: float
 ) -> dict[str, Any] | None:
     """python-control margins of a PID law's two axes (N/E on the horizontal model, D on the vertical),
-    or None for a law without a PID loop. ``stable``: both closed loops stable with positive margins."""
+    or None for a law without a PID loop. ``stable``: both closed loops stable, with at least
+    ``MIN_GAIN_MARGIN_DB`` of gain and ``MIN_PHASE_MARGIN_DEG`` of phase margin."""
     if controller not in ("ffpid", "pid"):
         return None
     from swarm_follow import design
@@ -391,7 +407,9 @@ def law_margins(
             kd=float(law.kd[index]),  # type: ignore[attr-defined]
         )
         m = design.loop_margins(gains, model, sample_period_s)
-        ok = m.stable and m.gain_margin_db > 0.0 and m.phase_margin_deg > 0.0
+        ok = (
+            m.stable and m.gain_margin_db >= MIN_GAIN_MARGIN_DB and m.phase_margin_deg >= MIN_PHASE_MARGIN_DEG
+        )
         stable = stable and ok
         out[axis] = {
             "kp": gains.kp,
@@ -513,7 +531,7 @@ def open_study(cfg: TuneConfig, out_dir: Path) -> Any:
     runlog.RunFolder(out_dir).write_json(CONFIG_JSON, described)
     sampler = optuna.samplers.TPESampler(seed=cfg.seed)
     pruner = (
-        optuna.pruners.PercentilePruner(PRUNE_PERCENTILE, n_startup_trials=5, n_warmup_steps=1)
+        optuna.pruners.PercentilePruner(PRUNE_PERCENTILE, n_startup_trials=5, n_warmup_steps=0)
         if cfg.prune
         else optuna.pruners.NopPruner()
     )
@@ -556,6 +574,16 @@ def best_trial(study: Any) -> Any | None:
         if t.user_attrs.get("constraint", 1.0) <= 0.0 and t.value is not None and math.isfinite(t.value)
     ]
     return min(good, key=lambda t: (t.value, t.number)) if good else None
+
+
+def _defaults_trial(study: Any, flights: int) -> Any | None:
+    """The enqueued trial of the law's defaults, when it flew every one of the ``flights`` training flights."""
+    state = _import_optuna().trial.TrialState
+    for t in study.get_trials(deepcopy=False, states=(state.COMPLETE,)):
+        train = t.user_attrs.get("train") or {}
+        if t.user_attrs.get("defaults") and train.get("flights") == flights and train.get("failed") == 0:
+            return t
+    return None
 
 
 def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quiet: bool = False) -> None:
@@ -772,6 +800,9 @@ def evaluate(
     }
     if best.user_attrs.get("defaults"):
         groups["defaults_heldout"] = []  # the same flights as "heldout"
+    flown = _defaults_trial(study, len(groups["defaults_train"]))  # it flew the training set already
+    if flown is not None:
+        groups["defaults_train"] = []
     flat = [(g, f) for g, flights in groups.items() for f in flights]
     if not quiet:
         print(f"tune: evaluating trial {best.number}: {len(flat)} flights", file=sys.stderr)
@@ -785,6 +816,8 @@ def evaluate(
         rows["defaults_heldout"] = [{**r, "set": "defaults_heldout"} for r in rows["heldout"]]
     pd.DataFrame([r for g in rows.values() for r in g]).to_csv(out_dir / FLIGHTS_CSV, index=False)
     figures = {g: set_figures(r) for g, r in rows.items()}
+    if flown is not None:
+        figures["defaults_train"] = flown.user_attrs["train"]
     period_s = _margin_period_s(cfg)
     all_trials = study.get_trials(deepcopy=False)
     out = {
@@ -849,6 +882,12 @@ def run_tune(
     cfg.validate()
     if not 1 <= workers <= 256:
         raise TuneError(f"--workers must be between 1 and 256, got {workers}")
+    if executor not in executors.EXECUTORS:
+        raise TuneError(f"--executor must be one of {', '.join(executors.EXECUTORS)}, got {executor!r}")
+    if address is not None:
+        if executor != "ray":
+            raise TuneError("--address is the Ray cluster's; it needs --executor ray")
+        executors.check_address(address)
     out = Path(out_dir)
     study = open_study(cfg, out)
     pool = executors.make_executor(executor, workers, address)
