@@ -1500,6 +1500,7 @@ def run_bench(
         )
         if workers < 1:
             raise BenchError(f"workers must be ≥ 1, got {workers}")
+        executors.make_executor(executor, workers, address, check_only=True)
     except (BenchError, ValueError) as exc:
         print(f"swarm-follow bench: {exc}", file=sys.stderr)
         return 2

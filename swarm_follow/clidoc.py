@@ -19,6 +19,7 @@ COMMANDS: tuple[tuple[str, ...], ...] = (
     ("sim",),
     ("sitl",),
     ("bench",),
+    ("tune",),
     ("report",),
     ("gcs",),
     ("formations",),

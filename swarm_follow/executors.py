@@ -194,12 +194,17 @@ class RayExecutor:
         self.close()
 
 
-def make_executor(kind: str = "local", workers: int = 2, address: str | None = None) -> Executor:
-    """The executor named ``kind`` (``local`` or ``ray``). ExecutorError (one line) on a bad setting."""
+def make_executor(
+    kind: str = "local", workers: int = 2, address: str | None = None, *, check_only: bool = False
+) -> Executor:
+    """The executor named ``kind`` (``local`` or ``ray``). ExecutorError (one line) on a bad setting.
+    ``check_only``: only check the settings (nothing started; the returned local pool is unused)."""
     if kind not in EXECUTORS:
         raise ExecutorError(f"--executor must be one of {', '.join(EXECUTORS)}, got {kind!r}")
-    if kind == "local":
-        if address is not None:
+    if address is not None:
+        if kind != "ray":
             raise ExecutorError("--address is the Ray cluster's; it needs --executor ray")
+        check_address(address)
+    if kind == "local" or check_only:
         return LocalExecutor(workers)
     return RayExecutor(workers, address)

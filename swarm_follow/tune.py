@@ -882,12 +882,7 @@ def run_tune(
     cfg.validate()
     if not 1 <= workers <= 256:
         raise TuneError(f"--workers must be between 1 and 256, got {workers}")
-    if executor not in executors.EXECUTORS:
-        raise TuneError(f"--executor must be one of {', '.join(executors.EXECUTORS)}, got {executor!r}")
-    if address is not None:
-        if executor != "ray":
-            raise TuneError("--address is the Ray cluster's; it needs --executor ray")
-        executors.check_address(address)
+    executors.make_executor(executor, workers, address, check_only=True)
     out = Path(out_dir)
     study = open_study(cfg, out)
     pool = executors.make_executor(executor, workers, address)

@@ -76,7 +76,9 @@ def test_training_flights_put_conditions_outer_and_missions_inner() -> None:
     assert len(flights) == 4 * 2 * 2
     assert [f.spec.mission for f in flights[:4]] == list(tune.DEFAULT_TRAIN_MISSIONS)
     assert {(f.spec.period_s, f.spec.loss) for f in flights[:4]} == {(0.1, 0.0)}
-    assert all(f.excerpt_s == tune.DEFAULT_EXCERPT_S and dict(f.spec.params) == {"kp_ne": 1.5} for f in flights)
+    assert all(
+        f.excerpt_s == tune.DEFAULT_EXCERPT_S and dict(f.spec.params) == {"kp_ne": 1.5} for f in flights
+    )
     assert {f.spec.spacing_m for f in flights} == {tune.TRAIN_SPACING_M}
     held = tune._flights(cfg, "heldout", {}, excerpt=False)
     assert {f.spec.mission for f in held} == {"rotation", "aggressive"} and all(
