@@ -711,6 +711,9 @@ def tune(
     parallel_trials: Annotated[
         int, typer.Option(help="Trials flown side by side (part of the study: fixed seed, same result).")
     ] = 4,
+    flights_per_step: Annotated[
+        int, typer.Option(help="A trial's training flights flown side by side before the pruner judges it.")
+    ] = 2,
     no_prune: Annotated[
         bool, typer.Option(help="Fly every trial's every training flight (no pruning).")
     ] = False,
@@ -744,7 +747,7 @@ def tune(
             heldout_missions=tuple(axes["heldout"][0]), heldout_periods_s=tuple(axes["heldout"][1]),
             heldout_losses=tuple(axes["heldout"][2]), heldout_latencies_s=tuple(axes["heldout"][3]),
             heldout_followers=heldout_followers, train_spacing_m=train_spacing, heldout_spacing_m=heldout_spacing,
-            parallel_trials=parallel_trials,
+            parallel_trials=parallel_trials, flights_per_step=flights_per_step,
             prune=not no_prune,
         )  # fmt: skip
         tune_module.run_tune(cfg, out, executor=executor, workers=workers, address=address, quiet=quiet)

@@ -8,10 +8,12 @@ The parameters searched and their ranges are the law's, declared in the registry
 and scores each one (:class:`Objective`: the worst follower's slot RMS, p95 or max error, or a weighted
 mix). Its value is the mean score over the training flights. Before flying, the gains' python-control
 margins (:func:`law_margins`, the loop model of :mod:`swarm_follow.design`) are checked: a closed loop
-that is unstable, or has no positive gain or phase margin, is **rejected** without a flight. After every
-flight the running mean is reported to Optuna's pruner (a percentile pruner: a trial worse than the best
-quarter of the completed ones at the same flight stops there), and a flight whose smallest separation
-falls below ``min_separation_m`` makes the trial infeasible (a constraint of the TPE sampler) and stops it.
+that is unstable, or has less than ``MIN_GAIN_MARGIN_DB`` (6 dB) of gain or ``MIN_PHASE_MARGIN_DEG``
+(30°) of phase margin, is **rejected** without a flight. After every step (``flights_per_step``
+flights) the running mean is reported to Optuna's pruner (a percentile pruner: a trial worse than the
+best quarter of the completed ones at the same step stops there), and a flight whose smallest
+separation falls below ``min_separation_m`` makes the trial infeasible (a constraint of the TPE
+sampler) and stops it; so does a failed flight.
 The first trial of a new study flies the law's current defaults, so the search starts from them (and
 their training figures are that trial's).
 
@@ -23,12 +25,13 @@ holds the master in its formation phase) counts as failed.
 
 Parallel and deterministic
 --------------------------
-Trials are asked in batches of ``parallel_trials``; the batch's live trials fly their next training
-flight together on the executor (:mod:`swarm_follow.executors`: local processes or Ray), the results are
+Trials are asked in batches of ``parallel_trials``; the batch's live trials fly their next
+``flights_per_step`` training flights together on the executor (:mod:`swarm_follow.executors`: local processes or Ray), the results are
 reported in trial order, and the batch is told when it is done. So the study depends only on its
 settings and seed, never on which executor ran it or which flight finished first: a fixed seed gives the
-same best trial locally and on Ray. ``parallel_trials`` (default 4) is part of the study's settings; the
-number of workers is not.
+same best trial locally and on Ray. ``parallel_trials`` (default 4) and ``flights_per_step`` (default 2:
+a trial left alone in its batch still keeps two workers busy) are part of the study's settings; the number
+of workers is not. The pruner judges a trial after each step.
 
 Held-out set and outputs
 ------------------------
@@ -94,6 +97,7 @@ DEFAULT_HELDOUT_LOSSES: tuple[float, ...] = (0.1,)
 DEFAULT_EXCERPT_S = 30.0
 DEFAULT_MIN_SEPARATION_M = 5.0
 DEFAULT_PARALLEL_TRIALS = 4
+DEFAULT_FLIGHTS_PER_STEP = 2
 TRAIN_TAKEOFF_ALT_M = 10.0
 """Take-off altitude of the training flights (the metrics cover the mission phase only)."""
 PREAMBLE_ALLOWANCE_S = 50.0
@@ -189,6 +193,8 @@ class TuneConfig:
     train_spacing_m: float = TRAIN_SPACING_M
     heldout_spacing_m: float = bench.SPACING_M
     parallel_trials: int = DEFAULT_PARALLEL_TRIALS
+    flights_per_step: int = DEFAULT_FLIGHTS_PER_STEP
+    """A trial's training flights fly this many at a time (in parallel), then the pruner judges it."""
     prune: bool = True
 
     def validate(self) -> None:
@@ -208,6 +214,8 @@ class TuneConfig:
             raise TuneError(f"--trials must be between 1 and 100000, got {self.trials}")
         if not 1 <= self.parallel_trials <= 256:
             raise TuneError(f"--parallel-trials must be between 1 and 256, got {self.parallel_trials}")
+        if not 1 <= self.flights_per_step <= 256:
+            raise TuneError(f"--flights-per-step must be between 1 and 256, got {self.flights_per_step}")
         if not (math.isfinite(self.excerpt_s) and self.excerpt_s >= 0.0):
             raise TuneError(f"--excerpt must be a number of seconds ≥ 0, got {self.excerpt_s}")
         if 0.0 < self.excerpt_s < 10.0:
@@ -611,39 +619,36 @@ def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quie
                     bar.drop(len(template))
                 else:
                     live.append(_Live(trial, params))
-            for step, base in enumerate(template):
+            steps = [
+                template[i : i + cfg.flights_per_step] for i in range(0, len(template), cfg.flights_per_step)
+            ]
+            flown = 0
+            for step, group in enumerate(steps):
                 if not live:
                     break
                 flights = [
-                    dataclasses.replace(base, spec=_with_params(cfg, base.spec, t.params)) for t in live
+                    dataclasses.replace(base, spec=_with_params(cfg, base.spec, t.params))
+                    for t in live
+                    for base in group
                 ]
                 results = executors.map_ordered(executor, fly_tune_flight, flights)
+                flown += len(group)
+                remaining = len(template) - flown
                 still: list[_Live] = []
-                for t, row in zip(live, results, strict=True):
-                    bar.advance()
-                    if isinstance(row, BaseException):
-                        row = bench._empty_outcome(base.spec, "failed", bench.describe_exception(row)).row
-                    t.rows.append(row)
-                    score = cfg.objective.score(row) if row.get("status") == "ok" else math.nan
-                    separation = float(row.get("min_separation_m", math.nan))
-                    remaining = len(template) - step - 1
-                    if not math.isfinite(score):
-                        _tell(study, t, PENALTY, 1.0, f"flight {base.label} failed: {row.get('message', '')}")
+                for k, t in enumerate(live):
+                    verdict = _score_step(cfg, t, group, results[k * len(group) : (k + 1) * len(group)], bar)
+                    if verdict is not None:  # failed, or too close: infeasible, stopped
+                        value, violation, why = verdict
+                        _tell(study, t, value, violation, why)
                         bar.drop(remaining)
                         continue
-                    t.scores.append(score)
-                    mean = float(np.mean(t.scores))
-                    t.trial.report(mean, step)
-                    if math.isfinite(separation) and separation < cfg.objective.min_separation_m:
-                        violation = cfg.objective.min_separation_m - separation
-                        _tell(study, t, mean, violation, f"separation {separation:.1f} m in {base.label}")
-                        bar.drop(remaining)
-                    elif remaining and t.trial.should_prune():
+                    t.trial.report(float(np.mean(t.scores)), step)
+                    if remaining and t.trial.should_prune():
                         _store(t)
                         study.tell(t.trial, state=state.PRUNED)
                         bar.drop(remaining)
                     elif not remaining:
-                        _tell(study, t, mean, 0.0, None)
+                        _tell(study, t, float(np.mean(t.scores)), 0.0, None)
                     else:
                         still.append(t)
                 live = still
@@ -651,6 +656,33 @@ def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quie
                 bar.best(cfg.trials - left, cfg.trials, best.value if best else math.nan)
             left = cfg.trials - len(_finished(study))
             bar.best(cfg.trials - left, cfg.trials, best.value if best else math.nan)
+
+
+def _score_step(
+    cfg: TuneConfig, t: _Live, group: Sequence[TuneFlight], results: Sequence[Any], bar: _Bar
+) -> tuple[float, float, str] | None:
+    """Record a step's flights of one trial; ``(value, violation, why)`` when the trial must stop as
+    infeasible (a failed flight, a separation below the constraint), else None."""
+    stop: tuple[float, float, str] | None = None
+    for base, row in zip(group, results, strict=True):
+        bar.advance()
+        if isinstance(row, BaseException):
+            row = bench._empty_outcome(base.spec, "failed", bench.describe_exception(row)).row
+        t.rows.append(row)
+        score = cfg.objective.score(row) if row.get("status") == "ok" else math.nan
+        if not math.isfinite(score):
+            stop = stop or (PENALTY, 1.0, f"flight {base.label} failed: {row.get('message', '')}")
+            continue
+        t.scores.append(score)
+        separation = float(row.get("min_separation_m", math.nan))
+        if math.isfinite(separation) and separation < cfg.objective.min_separation_m:
+            violation = cfg.objective.min_separation_m - separation
+            stop = stop or (
+                float(np.mean(t.scores)),
+                violation,
+                f"separation {separation:.1f} m in {base.label}",
+            )
+    return stop
 
 
 def _with_params(cfg: TuneConfig, spec: bench.FlightSpec, params: Mapping[str, float]) -> bench.FlightSpec:
@@ -900,3 +932,62 @@ def run_tune(
         return result
     finally:
         pool.close()
+
+
+# ============================================================================================ scale
+
+
+def _noop(x: int) -> int:
+    return x
+
+
+def measure_executors(flights: int = 6, excerpt_s: float = 15.0, seed: int = 0) -> list[dict[str, Any]]:
+    """Flights per minute on a local pool of 1 and 2 workers and a local Ray of 2 (``flights`` training
+    excerpts of the default sets, the same on each), and the Ray path's overhead per flight: a flight's
+    round trip through Ray alone minus its own ``wall_time_s``, and an empty task's round trip. A
+    benchmark: it prints and returns numbers, it asserts nothing."""
+    cfg = TuneConfig(excerpt_s=excerpt_s, seed=seed)
+    batch = _flights(cfg, "train", {}, excerpt=True)[:flights]
+    out: list[dict[str, Any]] = []
+    for kind, workers in (("local", 1), ("local", 2), ("ray", 2)):
+        t0 = time.perf_counter()
+        pool = executors.make_executor(kind, workers)
+        try:
+            start_s = time.perf_counter() - t0
+            if kind == "local" and workers > 1:
+                executors.map_ordered(pool, _noop, list(range(workers)))  # spawn the workers first
+            t1 = time.perf_counter()
+            rows = executors.map_ordered(pool, fly_tune_flight, batch)
+            elapsed_s = time.perf_counter() - t1
+            record: dict[str, Any] = {
+                "executor": kind,
+                "workers": workers,
+                "flights": len(batch),
+                "elapsed_s": elapsed_s,
+                "flights_per_min": 60.0 * len(batch) / elapsed_s,
+                "mean_flight_wall_s": float(np.mean([r["wall_time_s"] for r in rows if isinstance(r, dict)])),
+                "start_s": start_s,
+                "load_avg_1min": os.getloadavg()[0],
+            }
+            if kind == "ray":
+                trips = []
+                for flight in batch[:3]:
+                    ts = time.perf_counter()
+                    (row,) = executors.map_ordered(pool, fly_tune_flight, [flight])
+                    trips.append(time.perf_counter() - ts - float(row["wall_time_s"]))  # type: ignore[index]
+                noops = []
+                for i in range(20):
+                    ts = time.perf_counter()
+                    executors.map_ordered(pool, _noop, [i])
+                    noops.append(time.perf_counter() - ts)
+                record["ray_overhead_per_flight_s"] = float(np.mean(trips))
+                record["ray_empty_task_s"] = float(np.median(noops))
+        finally:
+            pool.close()
+        print(json.dumps(record), flush=True)
+        out.append(record)
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover - python -m swarm_follow.tune: the scale figures
+    measure_executors()
