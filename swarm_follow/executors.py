@@ -40,6 +40,8 @@ R = TypeVar("R")
 EXECUTORS: tuple[str, ...] = ("local", "ray")
 LOCAL_RAY_HOST = "127.0.0.1"
 """A local Ray started in-process binds here (loopback only)."""
+WORKER_START_TIMEOUT_S = 600
+"""How long a local Ray waits for a worker process to start."""
 _ADDRESS = re.compile(r"^(ray://)?([A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})$")
 
 
@@ -148,6 +150,9 @@ class RayExecutor:
                         _node_ip_address=LOCAL_RAY_HOST,
                         log_to_driver=False,
                         configure_logging=False,
+                        # A worker process that takes longer than Ray's 60 s to start (a machine loaded 30
+                        # deep did that here) is given up and never replaced: the tasks then wait forever.
+                        _system_config={"worker_register_timeout_seconds": WORKER_START_TIMEOUT_S},
                     )
                 else:
                     ray.init(address=self.address, log_to_driver=False, configure_logging=False)

@@ -500,7 +500,12 @@ class _Bar:
 
     def best(self, trials_done: int, trials: int, best: float) -> None:
         text = f"best {best:.3f}" if math.isfinite(best) else "best –"
-        self.progress.update(self.task, description=f"trial {trials_done}/{trials}, {text}")
+        description = f"trial {trials_done}/{trials}, {text}"
+        self.progress.update(self.task, description=description)
+        console = self.progress.console
+        if not console.is_terminal and not console.quiet:  # a log file: one plain line per step
+            done = int(self.progress.tasks[0].completed)
+            console.print(f"tune: {description}, {done}/{self.total} flights", markup=False, highlight=False)
 
 
 def _import_optuna() -> Any:

@@ -256,7 +256,13 @@ def small_study(tmp_path: Path, trials: int) -> tune.TuneConfig:
 
 
 def trials_of(out: Path) -> pd.DataFrame:
-    return pd.read_csv(out / tune.TRIALS_CSV).drop(columns=[], errors="ignore")
+    """The trials table's number, state, value and parameters (the columns a study decides)."""
+    table = pd.read_csv(out / tune.TRIALS_CSV)
+    return table[["trial", "state", "value", *(c for c in table.columns if c.startswith("param_"))]]
+
+
+def same_trials(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True), check_dtype=False)
 
 
 @pytest.mark.slow
@@ -268,7 +274,8 @@ def test_a_study_writes_its_outputs_resumes_and_gives_the_same_trials_on_ray(tmp
     first = trials_of(local)
     best = tune.run_tune(small_study(tmp_path, 4), local, executor="local", workers=2, quiet=True)  # resumed
     resumed = trials_of(local)
-    assert len(resumed) == 4 and resumed.iloc[:2].equals(first)
+    assert len(resumed) == 4
+    same_trials(resumed.iloc[:2], first)
     assert set(best) >= {"params", "train", "heldout", "defaults_heldout"}
     for key in ("train", "heldout", "defaults_heldout"):
         assert all(math.isfinite(best[key][f]) for f in tune.FIGURES), best[key]
@@ -279,8 +286,9 @@ def test_a_study_writes_its_outputs_resumes_and_gives_the_same_trials_on_ray(tmp
     # The parameters file flies: run accepts it (validated with the law).
     assert load_controller_params(local / tune.BEST_JSON, "ffpid") == best["params"]
 
+    # The same two runs on Ray: the same trials, the same best, the same held-out figures.
+    tune.run_tune(small_study(tmp_path, 2), ray_dir, executor="ray", workers=2, quiet=True)
     on_ray = tune.run_tune(small_study(tmp_path, 4), ray_dir, executor="ray", workers=2, quiet=True)
     assert on_ray["params"] == best["params"] and on_ray["study"]["best_trial"] == best["study"]["best_trial"]
     assert on_ray["heldout"] == best["heldout"]
-    fresh = trials_of(ray_dir)
-    assert fresh[["trial", "state", "value"]].iloc[:2].equals(resumed[["trial", "state", "value"]].iloc[:2])
+    same_trials(trials_of(ray_dir), resumed)
