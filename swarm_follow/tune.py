@@ -405,7 +405,7 @@ def law_margins(
         return None
     from swarm_follow import design
 
-    law = controllers.make_controller(controller, **params)
+    law = controllers.make_controller(controller, None, **dict(params))
     out: dict[str, Any] = {"sample_period_s": sample_period_s}
     stable = True
     for axis, index, model in (("ne", 0, design.DEFAULT_MODEL_H), ("d", 2, design.DEFAULT_MODEL_V)):
