@@ -71,6 +71,7 @@ def short_flight(tmp_path: Path) -> tune.TuneFlight:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1200)  # a local Ray's start and four short flights, on a loaded machine
 def test_one_flight_gives_identical_results_locally_and_on_ray(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="Ray is in the [tune] extra")
     flight = short_flight(tmp_path)

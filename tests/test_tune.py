@@ -266,6 +266,7 @@ def same_trials(a: pd.DataFrame, b: pd.DataFrame) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # 24 short flights on each executor: minutes on a loaded 2-core machine
 def test_a_study_writes_its_outputs_resumes_and_gives_the_same_trials_on_ray(tmp_path: Path) -> None:
     pytest.importorskip("optuna")
     pytest.importorskip("ray")
