@@ -707,7 +707,7 @@ def tune(
     ] = 15.0,
     heldout_spacing: Annotated[
         float, typer.Option(help="Formation spacing of the held-out flights, m.")
-    ] = 50.0,
+    ] = 15.0,
     parallel_trials: Annotated[
         int, typer.Option(help="Trials flown side by side (part of the study: fixed seed, same result).")
     ] = 4,

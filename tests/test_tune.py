@@ -231,6 +231,7 @@ def test_a_folder_holding_another_study_is_refused(tmp_path: Path) -> None:
     tune.open_study(tune.TuneConfig(), tmp_path)
     study = tune.open_study(tune.TuneConfig(trials=80), tmp_path)  # more trials: the same study
     assert len(study.trials) == 1  # the defaults, enqueued once
+    tune.open_study(tune.TuneConfig(heldout_losses=(0.3,)), tmp_path)  # evaluated on another held-out set
     with pytest.raises(tune.TuneError, match="settings differ: seed"):
         tune.open_study(tune.TuneConfig(seed=1), tmp_path)
 
