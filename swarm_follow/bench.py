@@ -1108,11 +1108,12 @@ def mission_report(rows: pd.DataFrame, followers: int = MISSION_FOLLOWERS) -> pd
                 f"slot accel {r['slot_accel_max_m_s2']:.1f} m/s² > {COPTER_ACCEL_LIMIT_M_S2:g} m/s²"
             )
         rate = r.get("formation_turn_rate_deg_s", math.nan)
+        heading = r.get("formation_heading", "master")
         out.append(
             {
                 "mission": r["mission"],
                 "estimator": r["estimator"],
-                "frame": f"{r.get('formation_heading', 'master')}{_frame_suffix(rate)}",
+                "frame": f"{heading}{'' if heading == 'fixed' else _frame_suffix(rate)}",
                 "rms_error_frame_m": r.get("rms_error_frame_m", math.nan),
                 "p95_error_m": r["p95_error_m"],
                 "rms_error_m": r["rms_error_m"],
