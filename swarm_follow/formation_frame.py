@@ -143,6 +143,25 @@ def derived_turn_limits(
     )
 
 
+def frame_for(
+    formation_heading: str,
+    outer_radius_m: float,
+    max_speed_h_m_s: float,
+    max_accel_m_s2: float,
+    turn_rate_deg_s: float | None,
+) -> FormationFrame:
+    """The formation frame a swarm flies: ``--formation-heading``, the outermost slot's distance, the
+    followers' caps and ``--formation-turn-rate`` (None: derived; inf: ungoverned). Every follower and the
+    ground station build theirs with this, so they all keep the same one."""
+    limits = derived_turn_limits(
+        outer_radius_m,
+        max_speed_h_m_s,
+        max_accel_m_s2,
+        max_rate_rad_s=None if turn_rate_deg_s is None else math.radians(turn_rate_deg_s),
+    )
+    return FormationFrame(formation_heading, limits)
+
+
 @dataclass(frozen=True)
 class FrameState:
     """The frame at master time ``time_s``: heading (wrapped to [-π, π)), rate and angular acceleration."""
@@ -309,4 +328,5 @@ __all__ = [
     "TurnLimits",
     "check_frame_options",
     "derived_turn_limits",
+    "frame_for",
 ]

@@ -198,16 +198,13 @@ class GcsState:
             spec = self.formation_spec()
             if spec is None:
                 return
-            outer_m = max(math.hypot(r, f) for r, f in spec.offsets_body_m())
-            rate = self.settings.formation_turn_rate_deg_s
-            limits = formation_frame.derived_turn_limits(
-                outer_m,
+            self.formation_frame = formation_frame.frame_for(
+                self.settings.formation_heading,
+                max(math.hypot(r, f) for r, f in spec.offsets_body_m()),
                 self.settings.follower_max_speed_h_m_s,
                 self.settings.follower_max_accel_m_s2,
-                max_rate_rad_s=None if rate is None else math.radians(rate),
+                self.settings.formation_turn_rate_deg_s,
             )
-            self.formation_frame = formation_frame.FormationFrame(self.settings.formation_heading, limits)
-        accel = packet.has_accel
         master_time_s = packet.time_boot_ms / 1000.0
         self.formation_frame.update(
             master_time_s,
@@ -215,8 +212,8 @@ class GcsState:
             packet.heading_rate_rad_s,
             packet.vel_n_m_s,
             packet.vel_e_m_s,
-            packet.acc_n_m_s2 if accel else 0.0,
-            packet.acc_e_m_s2 if accel else 0.0,
+            packet.acc_n_m_s2,  # zero unless ACCEL_VALID (the decoder refuses anything else)
+            packet.acc_e_m_s2,
         )
         if self.formation_frame.started:
             self._frame_packet = (master_time_s, recv_time_s)

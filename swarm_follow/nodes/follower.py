@@ -128,14 +128,13 @@ class FollowerConfig:
 
     def make_formation_frame(self) -> formation_frame.FormationFrame:
         """The formation frame this follower keeps (every follower of a swarm builds the same one)."""
-        rate = self.formation_turn_rate_deg_s
-        limits = formation_frame.derived_turn_limits(
+        return formation_frame.frame_for(
+            self.formation_heading,
             self.outer_radius_m(),
             min(self.limits.max_speed_h_m_s, self.safety.max_speed_h_m_s),
             min(self.limits.max_accel_m_s2, self.safety.max_accel_m_s2),
-            max_rate_rad_s=None if rate is None else math.radians(rate),
+            self.formation_turn_rate_deg_s,
         )
-        return formation_frame.FormationFrame(self.formation_heading, limits)
 
     def offset_body_m(self) -> tuple[float, float]:
         """This follower's (right_m, forward_m) offset from the master."""
@@ -308,7 +307,8 @@ class FollowerNode:
             packet.heading_rate_rad_s,
             packet.vel_n_m_s,
             packet.vel_e_m_s,
-            *((packet.acc_n_m_s2, packet.acc_e_m_s2) if acc is not None else (0.0, 0.0)),
+            packet.acc_n_m_s2,  # zero unless ACCEL_VALID (the decoder refuses anything else)
+            packet.acc_e_m_s2,
         )
 
     def frame_heading(self, estimate: estimation.MasterEstimate) -> formation_frame.FrameState:
