@@ -33,7 +33,7 @@ machine today (2 cores, shared; a 1-follower flight of upv_followme flies at 4�
 ``quick=True`` flies four flights (47 s here today, 1.5 min when the machine is loaded): ``ffpid/kalman`` and ``pid/none`` at 0.1 s,
 ``followme/none`` and ``pid/none`` at 1.0 s, on the base mission (those of them the selection allows).
 
-Law parameters such as the prediction time ``prediction_s`` (:func:`swarm_follow.controllers.controller_params`)
+Law parameters such as the prediction time ``prediction_s`` (:func:`swarm_follow.core.controllers.controller_params`)
 reach the nodes through ``RunSettings.controller_params`` when the runner has that field; without it the
 sweep flights are recorded as ``skipped``.
 
@@ -49,7 +49,7 @@ Outputs (``out_dir``)
 ``bench.md``        the Markdown tables, the reproduction check and the targets
 ``*.png`` + ``*.csv`` the figures in the thesis' style and the data behind each
 
-Metrics are :mod:`swarm_follow.metrics`' (through :func:`swarm_follow.runner.summarize`): slot error against
+Metrics are :mod:`swarm_follow.core.metrics`' (through :func:`swarm_follow.runner.summarize`): slot error against
 the master's *true* pose over the master's mission phase. Two more are defined here:
 
 * **overshoot** ``max(0, max_t e(t)·v̂_slot(t))`` with ``e`` the horizontal error follower − true slot and
@@ -58,7 +58,7 @@ the master's *true* pose over the master's mission phase. Two more are defined h
 * **required slot motion** ``v_slot = v_master + ψ̇ × r`` (``r`` the offset rotated by the master's
   heading), ``a_slot`` its central difference over 0.5 s, from the master's logged truth. A slot that must
   move faster (12 m/s) or accelerate harder (5 m/s²) than the follower's own command limits
-  (:class:`swarm_follow.controllers.CommandLimits`) cannot be held: that mission is *limited by physics*,
+  (:class:`swarm_follow.core.controllers.CommandLimits`) cannot be held: that mission is *limited by physics*,
   whatever the law. (The simulated copter's own shaper accelerates at up to about 2.5–2.9 m/s².)
 
 Checks
@@ -100,7 +100,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from swarm_follow import controllers, estimation, executors, metrics, missions, runlog, runner
+from swarm_follow import executors, missions, runlog, runner
+from swarm_follow.core import controllers, estimation, metrics
 
 __all__ = [
     "BenchError",

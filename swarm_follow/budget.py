@@ -3,7 +3,7 @@
 Per follower, over the master's mission phase, from the run folder's logs alone (any backend):
 
 * **total**: the follower against its true slot (the master's logged position and heading at the same
-  instant, :func:`swarm_follow.metrics.slot_error_m`), horizontal;
+  instant, :func:`swarm_follow.core.metrics.slot_error_m`), horizontal;
 * **belief**: the master position the follower believed at its tick (``master_*_m``, predicted to the tick)
   against the master's own log at the same time, and again at the time shift that fits best (a clock or
   latency offset shows as a shift, an estimator error does not go away with one);
@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from swarm_follow import metrics, runlog
+from swarm_follow import runlog
+from swarm_follow.core import metrics
 
 SHIFTS_S = np.round(np.arange(-1.0, 1.0001, 0.01), 2)
 """Time shifts tried for the belief (the follower's belief at t against the master's log at t + shift)."""

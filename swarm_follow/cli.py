@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated, NoReturn
 import typer
 
 if TYPE_CHECKING:
-    from swarm_follow.safety import SafetyConfig
+    from swarm_follow.core.safety import SafetyConfig
 
 try:  # typer ≥ 0.16 vendors click
     from typer._click.exceptions import ClickException
@@ -126,7 +126,7 @@ def _safety_config(
     fence_max_alt: float | None,
     max_speed: float,
 ) -> SafetyConfig:
-    from swarm_follow.safety import SafetyConfig
+    from swarm_follow.core.safety import SafetyConfig
 
     try:
         return SafetyConfig(
@@ -154,7 +154,7 @@ def _law_params(controller: str, params_file: Path | None, pairs: list[str] | No
     """``--controller-params FILE`` then ``--controller-param NAME=VALUE`` (which wins)."""
     out: dict[str, float] = {}
     if params_file is not None:
-        from swarm_follow.lawparams import LawParamsError, load_controller_params
+        from swarm_follow.core.lawparams import LawParamsError, load_controller_params
 
         try:
             out = load_controller_params(params_file, controller)
@@ -201,7 +201,7 @@ def _load_key(key_file: Path | None) -> bytes | None:
     key_file = _key_path(key_file)
     if key_file is None:
         return None
-    from swarm_follow import wire
+    from swarm_follow.core import wire
 
     try:
         return wire.load_key(key_file)
@@ -545,7 +545,7 @@ def _validate_connection(connect: str) -> None:
 
 
 def _validate_laws(controller: str, estimator: str, formation: str) -> None:
-    from swarm_follow import controllers, estimation, formations
+    from swarm_follow.core import controllers, estimation, formations
 
     names = [*controllers.controller_names(), ARDUPILOT_FOLLOW]
     if controller not in names:
@@ -831,7 +831,7 @@ def formations_cmd(
     spacing: Annotated[float, typer.Option(help="Spacing, m.")] = 50.0,
 ) -> None:
     """List the formations, or print one's slot offsets (right_m, forward_m)."""
-    from swarm_follow import formations
+    from swarm_follow.core import formations
 
     if name is None:
         for fname in formations.formation_names():
@@ -851,7 +851,7 @@ def formations_cmd(
 @app.command("laws")
 def laws_cmd() -> None:
     """List the follower laws (controllers) and master estimators."""
-    from swarm_follow import controllers, estimation
+    from swarm_follow.core import controllers, estimation
 
     typer.echo("controllers: " + ", ".join([*controllers.controller_names(), ARDUPILOT_FOLLOW]))
     typer.echo("estimators:  " + ", ".join(estimation.estimator_names()))

@@ -56,7 +56,7 @@ import control as ct
 import numpy as np
 from scipy.optimize import least_squares
 
-from swarm_follow.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE, AxisGains, FfpidGains
+from swarm_follow.core.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE, AxisGains, FfpidGains
 
 __all__ = [
     "DEFAULT_CROSSOVER_HZ",
@@ -284,7 +284,7 @@ def design_default_gains(
 
 def default_gains() -> FfpidGains:
     """The gains the ``ffpid`` controller uses by default (the default models' design, written out in
-    :data:`swarm_follow.gains.DEFAULT_GAINS`)."""
+    :data:`swarm_follow.core.gains.DEFAULT_GAINS`)."""
     return DEFAULT_GAINS
 
 

@@ -2,7 +2,7 @@
 
 One ``<Placemark>`` with a ``<LineString>`` per track: the master, each follower and, optionally, each
 follower's *ideal slot track* (where the follower should have been: the master's true position plus the
-formation offset rotated by the master's true heading, :mod:`swarm_follow.metrics`). Written with
+formation offset rotated by the master's true heading, :mod:`swarm_follow.core.metrics`). Written with
 ``xml.etree`` (no dependency), KML 2.2 namespace.
 
 Altitude

@@ -58,7 +58,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from swarm_follow.geo import wrap_pi_mod
+from swarm_follow.core.geo import wrap_pi_mod
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -20,9 +20,9 @@ Frames and the ideal slot
 -------------------------
 Each node logs NED in its own local frame, so every log is first re-expressed about the master's first fix
 from its lat/lon (:func:`swarm_follow.runner.common_frame`). The ideal slot of a follower at its sample
-time ``t`` is the master's true pose interpolated at ``t`` (:func:`swarm_follow.metrics.interpolate_pose`)
+time ``t`` is the master's true pose interpolated at ``t`` (:func:`swarm_follow.core.metrics.interpolate_pose`)
 plus the follower's logged body offset rotated by the master's true heading
-(:func:`swarm_follow.metrics.slot_position_ned_m`); the slot error is the 3-D distance to it, the same
+(:func:`swarm_follow.core.metrics.slot_position_ned_m`); the slot error is the 3-D distance to it, the same
 definition as the run summary's (``rms_error_m`` over the mission phase). Times in the plots are seconds
 since the master's first log row (since the mission start in :func:`compare_runs`).
 
@@ -47,8 +47,9 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from swarm_follow import kml, metrics, runlog
-from swarm_follow.geo import LocalFrame
+from swarm_follow import kml, runlog
+from swarm_follow.core import metrics
+from swarm_follow.core.geo import LocalFrame
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -22,7 +22,7 @@ Column names and units are defined once, here (:data:`FOLLOWER_COLUMNS`, :data:`
   the caller (a flying node): unknown column names are ignored with one warning per name.
 
 :func:`summarize_run` takes the following phase from the master log (rows with ``phase == "mission"``),
-interpolates the master's truth at each follower row (:mod:`swarm_follow.metrics`) and reports per
+interpolates the master's truth at each follower row (:mod:`swarm_follow.core.metrics`) and reports per
 follower ``rms_error_m`` (3-D), ``rms_error_h_m`` (horizontal), p95 and max of both, the belief-based error
 of the thesis, and ``min_separation_m`` to any other vehicle during that phase. A follower whose log stops
 more than :data:`TRUTH_GAP_S` before the phase ends (its node died) keeps a track in the separation: the
@@ -52,7 +52,7 @@ import numpy as np
 if TYPE_CHECKING:  # pandas is imported where a log is read, not by a node that only writes one
     import pandas as pd
 
-from swarm_follow import metrics
+from swarm_follow.core import metrics
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,7 @@ Two ways, one plan and the same node code:
   in seconds, deterministic for a seed. The benchmark is built on it.
 
 The plan (:func:`plan_swarm`): vehicle 0 (sysid 1) is the master, at the home point; the followers stand on
-the ground in a line to its right, 10 m apart (the simulator's ``line`` layout); the optimal assignment (:mod:`swarm_follow.assignment`) gives
+the ground in a line to its right, 10 m apart (the simulator's ``line`` layout); the optimal assignment (:mod:`swarm_follow.core.assignment`) gives
 each follower the air slot nearest its ground position (sum of squared distances).
 """
 
@@ -33,20 +33,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from swarm_follow import (
-    controllers,
-    estimation,
-    formation_frame,
-    formations,
-    missions,
-    runlog,
-    transport,
+from swarm_follow import missions, runlog, transport
+from swarm_follow.core import controllers, estimation, formation_frame, formations
+from swarm_follow.core.geo import LocalFrame
+from swarm_follow.core.safety import (
+    MAX_MASTER_TIMEOUT_S,
+    MAX_PERIOD_S,
+    SafetyConfig,
+    default_master_timeout_s,
 )
-from swarm_follow.geo import LocalFrame
 from swarm_follow.missions import PilotTrack, WaypointMission
 from swarm_follow.nodes.follower import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
-from swarm_follow.safety import MAX_MASTER_TIMEOUT_S, MAX_PERIOD_S, SafetyConfig, default_master_timeout_s
 
 if TYPE_CHECKING:  # pandas (and scipy, for the slot assignment) load where used: a node process needs neither
     import pandas as pd
@@ -259,7 +257,7 @@ def plan_swarm(settings: RunSettings) -> SwarmPlan:
     ground_ne = np.array(
         [formations.body_to_ned(r, f, home_heading_rad) for r, f in ground_body], dtype=float
     )
-    from swarm_follow import assignment
+    from swarm_follow.core import assignment
 
     chosen = assignment.assign_slots(ground_ne[1:], air_ne[free_slots])
     follower_slots = [free_slots[int(j)] for j in chosen]
@@ -630,7 +628,7 @@ def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = N
     # exists, so the flight (and its Ctrl-C handler) starts right after the folder appears.
     import pandas  # noqa: F401
 
-    from swarm_follow import assignment  # noqa: F401
+    from swarm_follow.core import assignment  # noqa: F401
 
     folder = runlog.RunFolder(settings.log_root, name=f"{settings.formation}_virtual")
     result = fly_virtual(settings, max_sim_time_s=max_sim_time_s, stop_on_sigint=True)
@@ -869,7 +867,7 @@ class RealtimeRun:
 
     async def watch(self) -> None:
         """Live status from the broadcast itself: every node's state packets."""
-        from swarm_follow import wire
+        from swarm_follow.core import wire
 
         subscriber = transport.UdpSubscriber(self.settings.broadcast)
         try:
@@ -886,7 +884,7 @@ class RealtimeRun:
     def status_table(self) -> Any:
         from rich.table import Table
 
-        from swarm_follow import wire
+        from swarm_follow.core import wire
 
         table = Table(
             title=f"swarm-follow run: {self.settings.formation}, {self.settings.followers} followers"

@@ -1,7 +1,7 @@
 """Broadcast transport for state packets: UDP broadcast/multicast publisher and subscriber, and an in-memory
 lossy, latent twin (:class:`MemoryBus`) for virtual-time runs.
 
-The transport moves opaque ``bytes`` (encoded :mod:`swarm_follow.wire` packets); it knows nothing of their
+The transport moves opaque ``bytes`` (encoded :mod:`swarm_follow.core.wire` packets); it knows nothing of their
 content. Publishers and subscribers of both kinds share one API (:class:`Publisher`, :class:`Subscriber`):
 
 * ``publish(data) -> None``: synchronous, never blocks and never raises on a transient network error

@@ -3,7 +3,7 @@
 The search
 ----------
 The parameters searched and their ranges are the law's, declared in the registry
-(:data:`swarm_follow.controllers.TUNING_RANGES`). A **trial** is one set of parameters; it flies every
+(:data:`swarm_follow.core.controllers.TUNING_RANGES`). A **trial** is one set of parameters; it flies every
 **training** flight (missions × periods × losses × latencies, ``followers`` followers) one after another
 and scores each one (:class:`Objective`: the worst follower's slot RMS, p95 or max error, or a weighted
 mix). Its value is the mean score over the training flights. Before flying, the gains' python-control
@@ -68,7 +68,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from swarm_follow import bench, controllers, executors, missions, runlog, runner
+from swarm_follow import bench, executors, missions, runlog, runner
+from swarm_follow.core import controllers
 
 __all__ = [
     "DEFAULT_HELDOUT_LOSSES",
@@ -206,7 +207,7 @@ class TuneConfig:
             raise TuneError(str(exc)) from None
         if not ranges:
             raise TuneError(f"controller {self.controller!r} has no tunable parameters")
-        from swarm_follow import estimation
+        from swarm_follow.core import estimation
 
         if self.estimator not in estimation.estimator_names():
             raise TuneError(

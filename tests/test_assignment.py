@@ -1,4 +1,4 @@
-"""Tests of swarm_follow.assignment: optimality against brute force, the no-close-approach property,
+"""Tests of swarm_follow.core.assignment: optimality against brute force, the no-close-approach property,
 take-off order and input validation."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from swarm_follow.assignment import AssignmentError, assign_slots, assignment_cost_m2, takeoff_order
-from swarm_follow.formations import follower_slots, get_formation, slot_offsets_ned
+from swarm_follow.core.assignment import AssignmentError, assign_slots, assignment_cost_m2, takeoff_order
+from swarm_follow.core.formations import follower_slots, get_formation, slot_offsets_ned
 
 coord = st.floats(-1000.0, 1000.0, allow_nan=False, allow_infinity=False)
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from swarm_follow.controllers import (
+from swarm_follow.core.controllers import (
     Command,
     CommandLimits,
     ControlError,
@@ -20,8 +20,8 @@ from swarm_follow.controllers import (
     make_controller,
     slot_target,
 )
+from swarm_follow.core.estimation import MasterEstimate, MasterObservation, make_estimator
 from swarm_follow.design import default_gains
-from swarm_follow.estimation import MasterEstimate, MasterObservation, make_estimator
 
 SLOT_BEHIND = (0.0, -50.0)  # (right_m, forward_m): the thesis' follower 50 m behind the master
 SPEED_M_S = 5.0

@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swarm_follow import transport, wire
+from swarm_follow import transport
+from swarm_follow.core import wire
 from swarm_follow.runner import RunSettings, VirtualResult, fly_virtual
 from swarm_follow.sim.copter import IDEAL_ATTITUDE
 
@@ -63,7 +64,7 @@ def test_follows_and_lands(short_mission: Path) -> None:
     # Landed at its landing slot: the 50 m slot to the master's left shrunk to the 8 m landing spacing.
     master = result.master
     frame_ref = (float(master["lat_deg"].iloc[0]), float(master["lon_deg"].iloc[0]))
-    from swarm_follow.geo import LocalFrame
+    from swarm_follow.core.geo import LocalFrame
 
     frame = LocalFrame(*frame_ref, 0.0)
     m_n, m_e, _ = frame.to_ned(float(master["lat_deg"].iloc[-1]), float(master["lon_deg"].iloc[-1]), 0.0)

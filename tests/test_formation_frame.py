@@ -1,4 +1,4 @@
-"""The formation frame (swarm_follow.formation_frame): the governed heading the slots are laid out about."""
+"""The formation frame (swarm_follow.core.formation_frame): the governed heading the slots are laid out about."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from swarm_follow.formation_frame import (
+from swarm_follow.core.formation_frame import (
     FormationFrame,
     FrameError,
     TurnLimits,
     derived_turn_limits,
 )
-from swarm_follow.geo import angle_diff_rad
+from swarm_follow.core.geo import angle_diff_rad
 
 R_M = 100.0
 LIMITS = derived_turn_limits(R_M, 12.0, 5.0)

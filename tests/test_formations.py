@@ -1,4 +1,4 @@
-"""Tests of swarm_follow.formations: hand-written small layouts and properties for N = 1..100."""
+"""Tests of swarm_follow.core.formations: hand-written small layouts and properties for N = 1..100."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.distance import pdist
 
-from swarm_follow.formations import (
+from swarm_follow.core.formations import (
     FORMATIONS,
     CircleFormation,
     Formation,

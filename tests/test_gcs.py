@@ -19,7 +19,7 @@ from textual import events
 from textual.pilot import Pilot
 from textual.widgets import DataTable
 
-from swarm_follow import wire
+from swarm_follow.core import wire
 from swarm_follow.gcs.app import (
     EVENT_LOG_NAME,
     ConfirmScreen,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from swarm_follow import formations
+from swarm_follow.core import formations
 from swarm_follow.gcs.commands import COMMANDS, action_for
 from swarm_follow.gcs.model import (
     FormationSpec,

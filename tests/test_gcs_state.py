@@ -9,8 +9,8 @@ from datetime import datetime
 
 import pytest
 
-from swarm_follow import wire
-from swarm_follow.formation_frame import FormationFrame
+from swarm_follow.core import wire
+from swarm_follow.core.formation_frame import FormationFrame
 from swarm_follow.gcs.state import COLUMNS, GcsSettings, GcsState
 from swarm_follow.nodes.follower import FollowerConfig
 

@@ -1,4 +1,4 @@
-"""Tests of swarm_follow.geo against published values and exact identities."""
+"""Tests of swarm_follow.core.geo against published values and exact identities."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_follow.geo import (
+from swarm_follow.core.geo import (
     MIN_COS_PITCH,
     WGS84_A_M,
     WGS84_B_M,

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_follow import metrics, missions, runner
+from swarm_follow import missions, runner
+from swarm_follow.core import metrics
 from swarm_follow.nodes.master import initial_heading_rad
 
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_follow import metrics
+from swarm_follow.core import metrics
 
 
 def straight_master(

@@ -1,11 +1,11 @@
-"""Tests of swarm_follow.plausibility: the gate refuses what no copter can do, and holds on repeats."""
+"""Tests of swarm_follow.core.plausibility: the gate refuses what no copter can do, and holds on repeats."""
 
 from __future__ import annotations
 
 import pytest
 
-from swarm_follow import geo, wire
-from swarm_follow.plausibility import PlausibilityGate, PlausibilityLimits
+from swarm_follow.core import geo, wire
+from swarm_follow.core.plausibility import PlausibilityGate, PlausibilityLimits
 
 HOME = (39.4825, -0.3465)
 
@@ -64,7 +64,7 @@ def test_bad_limits_are_refused(name: str) -> None:
 
 
 def test_the_gates_distance_agrees_with_wgs84() -> None:
-    from swarm_follow.plausibility import _distance_m
+    from swarm_follow.core.plausibility import _distance_m
 
     for north_m, east_m in ((10.0, 0.0), (0.0, 300.0), (5000.0, -5000.0)):
         lat_deg, lon_deg = geo.offset_deg(HOME[0], HOME[1], north_m, east_m)

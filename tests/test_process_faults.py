@@ -169,7 +169,7 @@ def test_killed_master_is_a_lost_master(swarm: Swarm) -> None:
 
 SPOOFER = r"""
 import random, socket, struct, sys, time
-from swarm_follow import wire
+from swarm_follow.core import wire
 port, seconds = int(sys.argv[1]), float(sys.argv[2])
 rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -374,7 +374,7 @@ def test_without_a_key_a_forged_master_far_away_is_refused_and_the_follower_hold
 
 TWIN = r"""
 import socket, sys, time
-from swarm_follow import wire
+from swarm_follow.core import wire
 port, seconds, key = int(sys.argv[1]), float(sys.argv[2]), bytes.fromhex(open(sys.argv[3]).read())
 tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)

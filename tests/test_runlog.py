@@ -12,7 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swarm_follow import metrics, runlog
+from swarm_follow import runlog
+from swarm_follow.core import metrics
 from swarm_follow.runlog import (
     FOLLOWER_COLUMNS,
     MASTER_COLUMNS,

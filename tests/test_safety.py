@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize
 
-from swarm_follow.controllers import Command
-from swarm_follow.safety import (
+from swarm_follow.core.controllers import Command
+from swarm_follow.core.safety import (
     FenceBreach,
     LostMasterMonitor,
     MasterLinkState,

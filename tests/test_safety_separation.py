@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from swarm_follow.formations import get_formation
-from swarm_follow.safety import Peer, SafetyConfig, apply_safety
+from swarm_follow.core.formations import get_formation
+from swarm_follow.core.safety import Peer, SafetyConfig, apply_safety
 
 GoalFn = Callable[[float], tuple[np.ndarray, np.ndarray]]
 """Time → (slot position NED m, slot velocity NED m/s)."""

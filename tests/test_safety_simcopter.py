@@ -14,8 +14,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm_follow.geo import LocalFrame
-from swarm_follow.safety import Peer, SafetyConfig, apply_safety
+from swarm_follow.core.geo import LocalFrame
+from swarm_follow.core.safety import Peer, SafetyConfig, apply_safety
 from swarm_follow.sim.copter import CopterMode, SimCopter
 
 V_YAW = 0x09C7  # velocity + yaw

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow import wire
+from swarm_follow.core import wire
 from swarm_follow.nodes.ardupilot_follow import LeadRelay, follow_params
 from swarm_follow.sim.world import SimConfig
 from swarm_follow.sitl import (
@@ -111,7 +111,7 @@ def test_project_param_file_and_parser(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("layout", "heading_deg"), [("line", 0.0), ("line", 30.0), ("grid", 135.0)])
 def test_ground_homes_match_the_embedded_layout(layout: str, heading_deg: float) -> None:
     sim = SimConfig(n_vehicles=5, home_heading_deg=heading_deg, layout=layout, spacing_m=5.0)
-    from swarm_follow.geo import LocalFrame
+    from swarm_follow.core.geo import LocalFrame
 
     frame = LocalFrame(sim.home_lat_deg, sim.home_lon_deg, sim.home_alt_m)
     homes = ground_homes((sim.home_lat_deg, sim.home_lon_deg, sim.home_alt_m, heading_deg), 5, 5.0, layout)

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import pytest
 
-from swarm_follow import transport, wire
+from swarm_follow import transport
+from swarm_follow.core import wire
 from swarm_follow.runner import RunSettings
 from swarm_follow.sitl import SitlSwarm
 from tests.conftest import BackendSwarm, free_sitl_base_port

@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swarm_follow import controllers, missions, tune
+from swarm_follow import missions, tune
 from swarm_follow.cli import _law_params, main
-from swarm_follow.lawparams import LawParamsError, load_controller_params
+from swarm_follow.core import controllers
+from swarm_follow.core.lawparams import LawParamsError, load_controller_params
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str], argv: list[str], needle: str) -> None:
@@ -38,7 +39,7 @@ def test_every_searched_parameter_is_the_laws_and_its_default_lies_inside(law: s
 
 
 def test_ffpid_defaults_are_the_designed_gains() -> None:
-    from swarm_follow.gains import DEFAULT_GAINS
+    from swarm_follow.core.gains import DEFAULT_GAINS
 
     d = tune.default_params("ffpid")
     assert d["kp_ne"] == pytest.approx(DEFAULT_GAINS.ne.kp) and d["kd_d"] == pytest.approx(DEFAULT_GAINS.d.kd)

@@ -1,4 +1,4 @@
-"""Tests of swarm_follow.wire: layout, round trip, strict decoding, HMAC tags, key files, PacketFilter."""
+"""Tests of swarm_follow.core.wire: layout, round trip, strict decoding, HMAC tags, key files, PacketFilter."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from swarm_follow import wire
-from swarm_follow.wire import (
+from swarm_follow.core import wire
+from swarm_follow.core.wire import (
     FLOAT_LIMITS,
     MAGIC,
     PACKET_SIZE,

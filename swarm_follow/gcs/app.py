@@ -43,7 +43,8 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import DataTable, Footer, Input, RichLog, Static
 
-from swarm_follow import transport, wire
+from swarm_follow import transport
+from swarm_follow.core import wire
 from swarm_follow.gcs import commands
 from swarm_follow.gcs.forward import MavlinkForwarder, check_forward_spec
 from swarm_follow.gcs.model import render_plan

@@ -3,7 +3,7 @@
 :func:`fly_swarm` runs the project's own master node (scripted pilot flying a mission) and follower nodes
 against an embedded :class:`~swarm_follow.sim.world.SimWorld`, each node on its own in-memory MAVLink
 connection (as a companion computer would have its own serial link), broadcasting real
-:class:`~swarm_follow.wire.StatePacket` s over UDP on loopback. The plan (ground layout and slot assignment)
+:class:`~swarm_follow.core.wire.StatePacket` s over UDP on loopback. The plan (ground layout and slot assignment)
 is :func:`swarm_follow.runner.plan_swarm`'s, so the world must use the ``line`` layout with 5 m spacing (the
 default :class:`~swarm_follow.sim.world.SimConfig`). The nodes' clock is scaled by the world's speed-up.
 

@@ -8,16 +8,16 @@ numbers are old and it may have lost the link). :func:`link_level`.
 
 Broadcast packet rate and loss
 ------------------------------
-:class:`~swarm_follow.rxstats.SeqStats` (shared with the follower, which reports the master's reception it
+:class:`~swarm_follow.core.rxstats.SeqStats` (shared with the follower, which reports the master's reception it
 sees in its own packets). These are the figures *the ground station* hears; a follower near the master may
 hear better or worse.
 
 Slot error and formation RMS
 ----------------------------
 A follower's slot is the master's position plus its body-frame slot offset rotated by the formation frame's
-heading ψ (:func:`swarm_follow.formations.body_to_ned`); its slot error is the horizontal distance from
+heading ψ (:func:`swarm_follow.core.formations.body_to_ned`); its slot error is the horizontal distance from
 there, on the ground station's telemetry (GLOBAL_POSITION_INT of both vehicles). The frame is the one the
-followers fly (:mod:`swarm_follow.formation_frame`), computed from the master's broadcast packets when the
+followers fly (:mod:`swarm_follow.core.formation_frame`), computed from the master's broadcast packets when the
 ground station hears them (``--broadcast``); without them, the master's own compass heading (so a heading
 wobble at the master swings far slots too). :class:`RmsWindow` keeps (time, error) samples of
 all followers for the last ``window_s`` (10 s) and returns ``sqrt(mean(error²))``.
@@ -38,8 +38,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from swarm_follow import formations
-from swarm_follow.rxstats import REBOOT_GAP, SeqStats
+from swarm_follow.core import formations
+from swarm_follow.core.rxstats import REBOOT_GAP, SeqStats
 
 __all__ = [
     "REBOOT_GAP",

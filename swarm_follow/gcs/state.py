@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Protocol
 
-from swarm_follow import formation_frame, wire
+from swarm_follow.core import formation_frame, wire
+from swarm_follow.core.geo import LocalFrame
 from swarm_follow.gcs import commands
 from swarm_follow.gcs.model import FormationSpec, PlanMark, RmsWindow, SeqStats, link_level
-from swarm_follow.geo import LocalFrame
 from swarm_follow.mavlink.vehicle import Vehicle
 
 __all__ = ["COLUMNS", "Cell", "GcsSettings", "GcsState", "SenderState", "VehicleState"]

@@ -40,7 +40,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow.geo import GeoError, euler_yaw_rate_rad_s, wrap_pi_mod
+from swarm_follow.core.geo import GeoError, euler_yaw_rate_rad_s, wrap_pi_mod
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.mavlink.connstr import DEFAULT_BAUD, ConnectionSpec, open_connection
 from swarm_follow.mavlink.link import (
@@ -419,7 +419,7 @@ class Vehicle:
         """The rate of the vehicle's heading (rad/s, clockwise seen from above).
 
         From the latest ATTITUDE (if younger than :data:`ATTITUDE_MAX_AGE_S`): the Euler rate
-        ψ̇ = (q sinφ + r cosφ) / cosθ (:func:`swarm_follow.geo.euler_yaw_rate_rad_s`). Its ``yawspeed`` is the
+        ψ̇ = (q sinφ + r cosφ) / cosθ (:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s`). Its ``yawspeed`` is the
         body-frame rate r, which differs from ψ̇ whenever the copter is tilted and its tilt changes (by up to
         0.11 rad/s at a zigzag corner on SITL). Without attitude rates, the filtered derivative of
         GLOBAL_POSITION_INT's heading (:class:`HeadingRateFilter`); 0 before either."""

@@ -25,7 +25,7 @@ packets bypass the link's tlog. The fields: lat/lon (1e-7 deg), ``relative_alt``
 from the follower's home altitude, unused with FOLL_ALT_TYPE 1), velocity (cm/s), ``hdg`` (cdeg),
 ``time_boot_ms`` the master's own sample time (AP_Follow corrects its jitter against its own clock).
 
-Lost master: the node's :class:`~swarm_follow.safety.LostMasterMonitor` applies as for the other laws:
+Lost master: the node's :class:`~swarm_follow.core.safety.LostMasterMonitor` applies as for the other laws:
 silent for ``master_timeout_s`` → GUIDED, hold position; silent for ``lost_action_after_s`` → the lost
 action; heard again → FOLLOW. The master's LAND flag → LAND. (FOLLOW itself would only hover after 3 s.)
 """
@@ -40,8 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow import controllers, safety, wire
 from swarm_follow.clock import Ticker
+from swarm_follow.core import controllers, safety, wire
 from swarm_follow.nodes.common import brake_safely, request_telemetry
 
 if TYPE_CHECKING:

@@ -13,10 +13,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from swarm_follow import wire
 from swarm_follow.clock import Clock
+from swarm_follow.core import wire
+from swarm_follow.core.geo import LocalFrame
 from swarm_follow.freshness import NodeFreshness
-from swarm_follow.geo import LocalFrame
 
 log = logging.getLogger("swarm_follow.node")
 

@@ -25,9 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow import controllers, estimation, formation_frame, formations, safety, wire
 from swarm_follow.clock import Ticker
-from swarm_follow.geo import LocalFrame
+from swarm_follow.core import controllers, estimation, formation_frame, formations, safety, wire
+from swarm_follow.core.geo import LocalFrame
+from swarm_follow.core.plausibility import PlausibilityGate, PlausibilityLimits
+from swarm_follow.core.rxstats import SeqStats
 from swarm_follow.nodes.common import (
     NodeIO,
     OwnFix,
@@ -39,8 +41,6 @@ from swarm_follow.nodes.common import (
     request_telemetry,
     sysid_of,
 )
-from swarm_follow.plausibility import PlausibilityGate, PlausibilityLimits
-from swarm_follow.rxstats import SeqStats
 
 log = logging.getLogger("swarm_follow.follower")
 

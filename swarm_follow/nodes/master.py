@@ -1,6 +1,6 @@
 """The master node: publish the master's state, and (in simulation) fly it with a scripted pilot.
 
-The node reads its vehicle's telemetry and broadcasts a :class:`~swarm_follow.wire.StatePacket` every
+The node reads its vehicle's telemetry and broadcasts a :class:`~swarm_follow.core.wire.StatePacket` every
 ``period_s`` on an absolute schedule (``next += period``: no drift, a late tick never fires twice). Each packet
 carries the telemetry sample's own ``time_boot_ms``, so followers can predict the master to *their* now.
 
@@ -23,9 +23,9 @@ import logging
 import math
 from dataclasses import dataclass
 
-from swarm_follow import wire
 from swarm_follow.clock import Ticker
-from swarm_follow.geo import LocalFrame, angle_diff_rad, bearing_rad, distance_m
+from swarm_follow.core import wire
+from swarm_follow.core.geo import LocalFrame, angle_diff_rad, bearing_rad, distance_m
 from swarm_follow.mavlink.link import MissionItem as LinkMissionItem
 from swarm_follow.mavlink.link import VehicleError
 from swarm_follow.missions import MissionItem, PilotTrack, WaypointMission

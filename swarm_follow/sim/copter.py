@@ -6,7 +6,7 @@ Frames and units
 State is NED metres about the vehicle's **EKF origin** (its start point on the ground, like ArduPilot's
 origin, which is where ``LOCAL_POSITION_NED`` is measured from); ``down_m = 0`` is the (flat) ground.
 Headings are compass radians (0 = north, clockwise). Geodetic conversion goes through
-:class:`swarm_follow.geo.LocalFrame` about the origin.
+:class:`swarm_follow.core.geo.LocalFrame` about the origin.
 
 Dynamics (ArduCopter's ``AC_PosControl`` and ``AC_AttitudeControl``, simplified)
 -------------------------------------------------------------------------------
@@ -70,8 +70,8 @@ Two layers, as in ArduCopter:
    corner, whose pitch swings back, takes it back. ``SIM_YAW_TILT 0`` holds the heading exactly on its
    target (δ = 0).
 4. **Attitude rates**: ATTITUDE's rollspeed, pitchspeed, yawspeed are the body-frame rates (p, q, r), as a
-   real flight controller sends them, from the Euler angles and their rates (``swarm_follow.geo``'s
-   :func:`~swarm_follow.geo.body_rates_rad_s`: ``p = φ̇ − ψ̇ sinθ``, ``q = θ̇ cosφ + ψ̇ sinφ cosθ``,
+   real flight controller sends them, from the Euler angles and their rates (``swarm_follow.core.geo``'s
+   :func:`~swarm_follow.core.geo.body_rates_rad_s`: ``p = φ̇ − ψ̇ sinθ``, ``q = θ̇ cosφ + ψ̇ sinφ cosθ``,
    ``r = −θ̇ sinφ + ψ̇ cosφ cosθ``); φ̇ and θ̇ are the per-step differences of the tilt. So ``yawspeed`` is not
    the heading rate whenever the copter is tilted and its tilt changes. ``SIM_BODY_RATES 0`` sends the old
    idealisation (0, 0, ψ̇).
@@ -142,9 +142,9 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.geo import LocalFrame, body_rates_rad_s
-from swarm_follow.shaping import sqrt_controller
-from swarm_follow.shaping import sqrt_controller_2d as _sqrt_controller_2d
+from swarm_follow.core.geo import LocalFrame, body_rates_rad_s
+from swarm_follow.core.shaping import sqrt_controller
+from swarm_follow.core.shaping import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim import follow as ap_follow
 from swarm_follow.sim.scurve import StraightSCurve
 

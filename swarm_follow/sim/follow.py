@@ -82,7 +82,7 @@ import math
 from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass
 
-from swarm_follow.shaping import sqrt_controller, sqrt_controller_2d
+from swarm_follow.core.shaping import sqrt_controller, sqrt_controller_2d
 
 TIMEOUT_MS = 3000
 """AP_FOLLOW_TIMEOUT_MS: a lead sample older than this invalidates the estimate (FOLLOW holds)."""

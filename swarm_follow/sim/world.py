@@ -33,7 +33,7 @@ import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
-from swarm_follow.geo import LocalFrame
+from swarm_follow.core.geo import LocalFrame
 from swarm_follow.mavlink.connection import ByteStream, StreamPairStream, memory_pipe
 from swarm_follow.sim.copter import CopterError, SimCopter, Truth
 from swarm_follow.sim.endpoint import MavlinkEndpoint

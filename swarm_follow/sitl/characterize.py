@@ -14,7 +14,7 @@ when it has stopped (speed below ``stop_speed_m_s``).
 :func:`corner_flight` flies the zigzag mission's corner (6 m/s on track 45°, a 1 s blend to track 135°)
 with a constant yaw command and records every ATTITUDE; :func:`analyse_corner` measures the heading's
 wobble and compares ATTITUDE's ``yawspeed`` (the body rate r) and the Euler rate ψ̇ from
-:func:`swarm_follow.geo.euler_yaw_rate_rad_s` with the heading's own central difference. ``--corner``
+:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s` with the heading's own central difference. ``--corner``
 runs it; ``--tlog PATH`` also keeps the corner's ATTITUDE and GLOBAL_POSITION_INT packets as a ``.tlog``
 (a few tens of kB: the fixture of ``tests/test_heading_rate.py``).
 
@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_follow.core.geo import euler_yaw_rate_rad_s
 from swarm_follow.design import VelocityModel, fit_velocity_response
-from swarm_follow.geo import euler_yaw_rate_rad_s
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -193,7 +193,7 @@ class CornerAnalysis:
     yawspeed_error_max_rad_s: float
     """Largest |yawspeed − ψ̇| (the body rate r taken for the heading rate)."""
     euler_error_max_rad_s: float
-    """Largest |ψ̇_Euler − ψ̇| (:func:`swarm_follow.geo.euler_yaw_rate_rad_s`)."""
+    """Largest |ψ̇_Euler − ψ̇| (:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s`)."""
     euler_error_rms_rad_s: float
     samples: int
 

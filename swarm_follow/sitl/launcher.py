@@ -18,7 +18,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from swarm_follow.geo import LocalFrame
+from swarm_follow.core.geo import LocalFrame
 
 ENV_BINARY = "SWARM_FOLLOW_SITL"
 """Environment variable naming the ``arducopter`` binary to use."""

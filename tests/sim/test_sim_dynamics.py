@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_follow.geo import euler_yaw_rate_rad_s
+from swarm_follow.core.geo import euler_yaw_rate_rad_s
 from swarm_follow.sim.copter import (
     CopterError,
     CopterMode,

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.safety.config import (
+from swarm_follow.core.safety.config import (
     _EPS,
     Intervention,
     Peer,
@@ -22,7 +22,7 @@ from swarm_follow.safety.config import (
     _vec3,
     brake_speed,
 )
-from swarm_follow.safety.projection import _HalfSpace, _project
+from swarm_follow.core.safety.projection import _HalfSpace, _project
 
 __all__ = ["separation_correction"]
 

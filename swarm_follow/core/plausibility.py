@@ -28,7 +28,7 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from swarm_follow import wire
+from swarm_follow.core import wire
 
 _EARTH_RADIUS_M = 6_371_008.8
 

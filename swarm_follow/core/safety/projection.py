@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_follow.safety.config import InterventionKind
+from swarm_follow.core.safety.config import InterventionKind
 
 
 @dataclass

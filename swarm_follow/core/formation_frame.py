@@ -18,7 +18,7 @@ A master that yaws 30° in a second swings a 50 m slot 26 m at ~40 m/s. So the f
 heading: it tracks it through a rate and acceleration limit derived from the outermost slot's distance and
 the followers' caps (:func:`derived_turn_limits`), so every slot stays flyable and the formation turns as
 one rigid shape. The limiter is the time-optimal square-root law ArduPilot uses for its own attitude and
-position targets (:func:`swarm_follow.shaping.sqrt_controller`): the rate asked for is
+position targets (:func:`swarm_follow.core.shaping.sqrt_controller`): the rate asked for is
 ``sign(e)·√(2·A·(|e| − A/(2k²)))`` beyond ``A/k²`` of error and ``k·e`` inside it, capped at the rate limit,
 and reached at no more than the acceleration limit ``A``. A first-order prefilter (``smoothing_s``) in
 front of it keeps heading motion too quick to fly from reaching the slots: a real copter's heading wobbles
@@ -34,8 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from swarm_follow.geo import angle_diff_rad, track_rad, wrap_pi
-from swarm_follow.shaping import sqrt_controller
+from swarm_follow.core.geo import angle_diff_rad, track_rad, wrap_pi
+from swarm_follow.core.shaping import sqrt_controller
 
 FRAME_HEADINGS: tuple[str, ...] = ("master", "track", "fixed")
 """The headings a formation frame can follow (``--formation-heading``)."""

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.safety.config import (
+from swarm_follow.core.safety.config import (
     _EPS,
     FenceBreach,
     Intervention,

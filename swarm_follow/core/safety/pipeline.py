@@ -8,8 +8,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from swarm_follow.controllers import Command
-from swarm_follow.safety.config import (
+from swarm_follow.core.controllers import Command
+from swarm_follow.core.safety.config import (
     FenceBreach,
     Intervention,
     Peer,
@@ -18,8 +18,8 @@ from swarm_follow.safety.config import (
     _home,
     _vec3,
 )
-from swarm_follow.safety.limits import _cap_speed, limit_command
-from swarm_follow.safety.separation import separation_correction
+from swarm_follow.core.safety.limits import _cap_speed, limit_command
+from swarm_follow.core.safety.separation import separation_correction
 
 __all__ = ["SafetyResult", "apply_safety", "apply_safety_command"]
 
@@ -129,7 +129,7 @@ def apply_safety_command(
     own_sysid: int | None = None,
     home_ned_m: Any = None,
 ) -> tuple[Command, list[Intervention]]:
-    """:func:`apply_safety` for a controller :class:`~swarm_follow.controllers.Command` of either kind.
+    """:func:`apply_safety` for a controller :class:`~swarm_follow.core.controllers.Command` of either kind.
 
     Velocity commands go through :func:`apply_safety`. Position commands (the thesis' v0/v1 laws) have
     their target moved above the floor, below the ceiling margin and inside the fence margin; the velocity

@@ -20,7 +20,7 @@ Only the following phase counts: from the master's first mission command to its 
 
 Slot error against the formation frame
 --------------------------------------
-The slots turn with the *formation frame* (:mod:`swarm_follow.formation_frame`), a governed heading every
+The slots turn with the *formation frame* (:mod:`swarm_follow.core.formation_frame`), a governed heading every
 follower computes from the master's packets and logs (``frame_heading_rad``). :func:`frame_slot_error_m` is
 the follower against the slot laid out from the master's *true* position and that heading: what the system
 promises. Beside the error against the true heading it separates the follower's tracking (this one) from
@@ -59,7 +59,7 @@ from typing import TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-from swarm_follow.geo import wrap_pi_mod
+from swarm_follow.core.geo import wrap_pi_mod
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 BoolArray: TypeAlias = npt.NDArray[np.bool_]

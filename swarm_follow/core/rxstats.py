@@ -1,6 +1,6 @@
 """Reception statistics of one broadcast sender: packet rate and loss over a sliding window.
 
-Every swarm node broadcasts :class:`~swarm_follow.wire.StatePacket` s whose ``seq`` counts up by one per
+Every swarm node broadcasts :class:`~swarm_follow.core.wire.StatePacket` s whose ``seq`` counts up by one per
 packet. ``SeqStats`` keeps the (receive time, seq) pairs of one sender over a sliding window
 ``window_s``; with ``n`` distinct sequence numbers received in the window spanning ``seq_min..seq_max``,
 

@@ -8,7 +8,7 @@ position target. Every law commands ``yaw = target.yaw_rad`` (the formation fram
 resets the yaw to WP_YAW_BEHAVIOR when no yaw is sent.
 
 Slot geometry (offset ``r = (right, forward)`` in the formation frame, heading ψ, rate ψ̇, acceleration ψ̈;
-the frame is the governed master heading of :mod:`swarm_follow.formation_frame`):
+the frame is the governed master heading of :mod:`swarm_follow.core.formation_frame`):
 
     east = right·cosψ + forward·sinψ,      north = −right·sinψ + forward·cosψ
     v_slot = v_master + ω × r_world,       a_slot = a_master + ω̇ × r_world + ω × (ω × r_world)   (ω = ψ̇·ẑ_down)
@@ -47,8 +47,8 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from swarm_follow.estimation import MasterEstimate
-from swarm_follow.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE
+from swarm_follow.core.estimation import MasterEstimate
+from swarm_follow.core.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE
 
 __all__ = [
     "CONTROLLERS",
@@ -179,7 +179,7 @@ def slot_target(
 
     Position ``master + R(ψ)·r``; velocity adds ``ψ̇ × r``, acceleration ``ψ̈ × r + ψ̇ × (ψ̇ × r)``. The
     heading ψ, its rate and acceleration are the formation frame's when given
-    (:mod:`swarm_follow.formation_frame`), else the master estimate's heading and rate (and ψ̈ = 0).
+    (:mod:`swarm_follow.core.formation_frame`), else the master estimate's heading and rate (and ψ̈ = 0).
     """
     right_m, forward_m = float(offset_body_m[0]), float(offset_body_m[1])
     psi = float(estimate.heading_rad if heading_rad is None else heading_rad)
@@ -495,7 +495,7 @@ class FfPidController(_VelocityLaw):
     loop delay and the autopilot's jerk-limit ramp (default :func:`swarm_follow.design.shaping_lead_s`,
     0.55 s); the error stays against the slot *now*, since leading it would leave a steady offset of
     ``v·lead`` ahead of the slot. Gains default to
-    :data:`swarm_follow.gains.DEFAULT_GAINS` (derived for crossover 0.15 Hz, 60° phase margin).
+    :data:`swarm_follow.core.gains.DEFAULT_GAINS` (derived for crossover 0.15 Hz, 60° phase margin).
     The integral zone (1 m by default) keeps transients (turn entries, joins) from charging the integral,
     which otherwise releases as a slow 0.5 m tail; it still removes biases up to ``kp·i_zone`` ≈ 1 m/s
     (a velocity-gain error, wind), and ``i_limit_m_s`` caps its authority at 2 m/s.
@@ -662,7 +662,7 @@ TUNING_RANGES: dict[str, dict[str, ParamRange]] = {
 }
 """What ``swarm-follow tune`` searches for each law: parameter → range (every name is one of the law's
 keyword parameters; a law with none here cannot be tuned). ``ffpid``'s ranges hold its designed defaults
-(:data:`swarm_follow.gains.DEFAULT_GAINS`, i_zone 1 m) well inside; ``pid``'s hold the thesis' gains."""
+(:data:`swarm_follow.core.gains.DEFAULT_GAINS`, i_zone 1 m) well inside; ``pid``'s hold the thesis' gains."""
 
 
 def param_ranges(name: str) -> dict[str, ParamRange]:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.safety.config import SafetyError, _finite, _vec3
+from swarm_follow.core.safety.config import SafetyError, _finite, _vec3
 
 __all__ = [
     "LOST_ACTIONS",

@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from swarm_follow import controllers
+from swarm_follow.core import controllers
 
 __all__ = ["MAX_PARAMS_BYTES", "LawParamsError", "load_controller_params"]
 

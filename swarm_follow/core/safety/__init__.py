@@ -14,7 +14,7 @@ braking curve, the barrier, the projection, keep-right, the limits' order, the l
 in docs/design/safety.md.
 """
 
-from swarm_follow.safety.config import (
+from swarm_follow.core.safety.config import (
     FenceBreach,
     Intervention,
     Peer,
@@ -22,10 +22,10 @@ from swarm_follow.safety.config import (
     SafetyError,
     brake_speed,
 )
-from swarm_follow.safety.limits import limit_command
-from swarm_follow.safety.pipeline import SafetyResult, apply_safety, apply_safety_command
-from swarm_follow.safety.separation import separation_correction
-from swarm_follow.safety.supervision import (
+from swarm_follow.core.safety.limits import limit_command
+from swarm_follow.core.safety.pipeline import SafetyResult, apply_safety, apply_safety_command
+from swarm_follow.core.safety.separation import separation_correction
+from swarm_follow.core.safety.supervision import (
     LOST_ACTIONS,
     MAX_MASTER_TIMEOUT_S,
     MAX_PERIOD_S,

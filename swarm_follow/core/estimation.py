@@ -55,7 +55,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from swarm_follow.geo import wrap_pi_mod
+from swarm_follow.core.geo import wrap_pi_mod
 
 __all__ = [
     "ESTIMATORS",
@@ -73,7 +73,7 @@ __all__ = [
 
 
 wrap_angle_rad = wrap_pi_mod
-"""Wrap an angle to [−π, π) (:func:`swarm_follow.geo.wrap_pi_mod`)."""
+"""Wrap an angle to [−π, π) (:func:`swarm_follow.core.geo.wrap_pi_mod`)."""
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:
