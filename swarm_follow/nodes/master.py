@@ -7,11 +7,14 @@ carries the telemetry sample's own ``time_boot_ms``, so followers can predict th
 Two ways to fly:
 
 * **passive** (``mission=None``): a person flies the master with RC or a GCS; the node only publishes. When
-  the master switches to LAND (or RTL), the node sets the LAND_REQUESTED flag, as ArduSim's FollowMe
-  broadcasts LAND.
+  the master lands (LAND mode, or the autopilot's EXTENDED_SYS_STATE says LANDING: RTL's final descent over
+  home), the node sets the LAND_REQUESTED flag, as ArduSim's FollowMe broadcasts LAND; on the way home of
+  an RTL the followers keep their slots. (An autopilot that never sends EXTENDED_SYS_STATE: RTL sets the
+  flag at once.)
 * **scripted pilot**: arm, take off, wait for the followers to report IN_SLOT (or a timeout), fly the
   mission (a CSV pilot track in GUIDED with velocity + yaw, or a QGC WPL mission in AUTO), hover, then set
-  LAND_REQUESTED and land.
+  LAND_REQUESTED and land. An AUTO mission that ends in its own landing (NAV_RETURN_TO_LAUNCH or NAV_LAND)
+  ends the mission phase where that descent begins and lands by itself, with no hover.
 
 The master's own telemetry is logged on every GLOBAL_POSITION_INT: the ground truth the metrics use.
 """
@@ -19,9 +22,12 @@ The master's own telemetry is logged on every GLOBAL_POSITION_INT: the ground tr
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.clock import Ticker
 from swarm_follow.core import wire
@@ -44,6 +50,10 @@ from swarm_follow.nodes.common import (
 log = logging.getLogger("swarm_follow.master")
 
 ORIENTED_RAD = math.radians(2.0)
+LANDED_STATE_RATE_HZ = 2.0
+"""EXTENDED_SYS_STATE is in none of ArduCopter's stream groups (libraries/GCS_MAVLink/GCS_MAVLink_Parameters.cpp):
+the master asks for it by interval, to see when the autopilot starts its final descent."""
+RETURN_MODES = ("RTL", "AUTO_RTL", "SMART_RTL")
 """The scripted master starts the mission once its heading is this close to the mission's first heading."""
 NAV_WAYPOINT = 16
 """MAV_CMD_NAV_WAYPOINT."""
@@ -165,7 +175,7 @@ class MasterNode:
             fix = self._fix()
             if fix is None:
                 continue
-            if not self.config.scripted and self.io.vehicle.mode_name in ("LAND", "RTL"):
+            if not self.config.scripted and self._pilot_landing():
                 self.land_requested = True
             packet = packet_from_fix(
                 fix,
@@ -189,6 +199,25 @@ class MasterNode:
                 continue
             if packet.role == wire.Role.FOLLOWER:
                 self.followers[packet.sysid] = packet
+
+    def _autopilot_landing(self) -> bool:
+        """The autopilot is bringing the master down: LAND mode, or EXTENDED_SYS_STATE's landed state LANDING
+        (ArduCopter's ``Mode::is_landing()``: RTL's final descent, AUTO on a NAV_LAND item over its point or on
+        a NAV_RETURN_TO_LAUNCH item in its descent)."""
+        vehicle = self.io.vehicle
+        if vehicle.mode_name == "LAND":
+            return True
+        state = vehicle.link.last("EXTENDED_SYS_STATE")
+        return state is not None and state.landed_state == mavlink.MAV_LANDED_STATE_LANDING
+
+    def _pilot_landing(self) -> bool:
+        """Whether a pilot-flown master is ending the flight: landing (above), or in a return mode on an
+        autopilot that never sent EXTENDED_SYS_STATE (then the followers land at once, where the master is).
+        With EXTENDED_SYS_STATE the followers fly home in formation and land when the master's descent begins."""
+        vehicle = self.io.vehicle
+        if self._autopilot_landing():
+            return True
+        return vehicle.mode_name in RETURN_MODES and vehicle.link.last("EXTENDED_SYS_STATE") is None
 
     def followers_in_slot(self) -> int:
         return sum(1 for p in self.followers.values() if p.flags & wire.Flags.IN_SLOT)
@@ -219,6 +248,7 @@ class MasterNode:
     async def _passive(self) -> int:
         self.phase = "passive"
         await request_telemetry(self.io.vehicle)
+        await self._request_landed_state()
         log.info("master %s: passive, publishing every %.3f s", self.sysid, self.config.period_s)
         await asyncio.Event().wait()
         return 0
@@ -229,6 +259,7 @@ class MasterNode:
         clock = self.io.clock
         self.phase = "takeoff"
         await request_telemetry(vehicle)
+        await self._request_landed_state()
         await vehicle.wait_ready(timeout_s=clock.to_loop_s(cfg.ready_timeout_s))
         await vehicle.set_mode("GUIDED")
         await vehicle.arm()
@@ -259,14 +290,17 @@ class MasterNode:
             await self._fly_waypoints(mission)
         self.mission_end_s = clock.now_s()
         self.mission_done = True
-        if vehicle.armed and vehicle.mode_name not in ("LAND", "RTL"):
+        # A mission that ends in its own landing (a NAV_LAND or NAV_RETURN_TO_LAUNCH item) lands by itself;
+        # any other end brakes, hovers and lands here.
+        landing_itself = self._autopilot_landing() or vehicle.mode_name in RETURN_MODES
+        if vehicle.armed and not landing_itself:
             self.phase = "hover"
             await vehicle.brake()
             await clock.sleep(cfg.settle_s)
         self.phase = "landing"
         self.land_requested = True
         log.info("mission done; master landing and asking followers to land")
-        if vehicle.armed and vehicle.mode_name not in ("LAND", "RTL"):
+        if vehicle.armed and not landing_itself:
             await vehicle.land()
         while vehicle.armed:
             await clock.sleep(0.2)
@@ -317,15 +351,27 @@ class MasterNode:
             vel_n, vel_e, vel_d, yaw_rad = track.command_at(t_s)
             await maybe_await(vehicle.send_velocity_ned(vel_n, vel_e, vel_d, yaw_rad))
 
+    async def _request_landed_state(self) -> None:
+        with contextlib.suppress(Exception):  # an autopilot without it: the return modes end the flight
+            await self.io.vehicle.link.command_long(
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                1e6 / LANDED_STATE_RATE_HZ,
+                retries=2,
+                timeout_s=0.5,
+            )
+
     async def _fly_waypoints(self, mission: WaypointMission) -> None:
-        """Upload the mission, fly it in AUTO; done at the last item, or when AUTO ends (RTL, disarm)."""
+        """Upload the mission, fly it in AUTO; done at the last item, when AUTO ends (RTL, disarm), or when
+        the autopilot starts to land (the mission's NAV_LAND or NAV_RETURN_TO_LAUNCH descent: the formation's
+        flight ends there, and the followers take their landing slots about the master's landing point)."""
         vehicle = self.io.vehicle
         await vehicle.upload_mission([_link_item(item) for item in mission.items])
         await vehicle.set_mode("AUTO")
         last_seq = max(item.seq for item in mission.items)
         while vehicle.armed and vehicle.mode_name == "AUTO":
             reached = vehicle.link.last("MISSION_ITEM_REACHED")
-            if reached is not None and reached.seq >= last_seq:
+            if (reached is not None and reached.seq >= last_seq) or self._autopilot_landing():
                 return
             await self.io.clock.sleep(0.2)
 

@@ -1501,6 +1501,32 @@ class SimCopter:
                 self._text(SEVERITY_INFO, "Auto disarm")
                 self.disarm(force=True)
 
+    @property
+    def is_landing(self) -> bool:
+        """Whether the flight mode is bringing the copter down to land, as ArduCopter's
+        ``Mode::is_landing()``: LAND; RTL in its final LAND stage (not the climb, the return or the loiter
+        above home); AUTO on a NAV_LAND item once over its point, or on a NAV_RETURN_TO_LAUNCH item in that
+        LAND stage. The autopilot reports it as EXTENDED_SYS_STATE.landed_state = MAV_LANDED_STATE_LANDING."""
+        if self.landed:
+            return False
+        if self.mode == CopterMode.LAND:
+            return True
+        if self.mode == CopterMode.RTL:
+            return self._rtl_stage == "land"
+        if (
+            self.mode == CopterMode.AUTO
+            and not self._auto_done
+            and 0 < self.mission_current < len(self.mission)
+        ):
+            item = self.mission[self.mission_current]
+            return item.command in (CMD_NAV_LAND, CMD_NAV_RETURN_TO_LAUNCH) and self._rtl_stage == "land"
+        return False
+
+    @property
+    def is_taking_off(self) -> bool:
+        """Whether the copter is climbing out of a take-off (GUIDED take-off, AUTO NAV_TAKEOFF)."""
+        return not self.landed and self._is_taking_off()
+
     def _is_taking_off(self) -> bool:
         if self.mode == CopterMode.GUIDED and self._guided.submode == "takeoff":
             return self.time_s - self._guided.update_time_s < 1.0

@@ -1034,7 +1034,15 @@ class MavlinkEndpoint:
 
     def _extended_sys_state(self) -> Any:
         c = self.copter
-        landed = M.MAV_LANDED_STATE_ON_GROUND if c.landed else M.MAV_LANDED_STATE_IN_AIR
+        # in ArduCopter's order (GCS_MAVLINK_Copter::landed_state): on the ground, landing, taking off, in air
+        if c.landed:
+            landed = M.MAV_LANDED_STATE_ON_GROUND
+        elif c.is_landing:
+            landed = M.MAV_LANDED_STATE_LANDING
+        elif c.is_taking_off:
+            landed = M.MAV_LANDED_STATE_TAKEOFF
+        else:
+            landed = M.MAV_LANDED_STATE_IN_AIR
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _autopilot_version(self) -> Any:

@@ -535,3 +535,61 @@ def test_a_command_with_a_nan_where_an_integer_belongs_is_acked_failed() -> None
         )  # the endpoint lives on
 
     fly(scenario)
+
+
+def test_extended_sys_state_reports_landing_only_in_the_final_descent() -> None:
+    """EXTENDED_SYS_STATE.landed_state as ArduCopter's GCS_MAVLINK_Copter::landed_state gives it: ON_GROUND,
+    TAKEOFF while climbing out, IN_AIR on the mission and on RTL's climb, return and loiter, LANDING only in
+    the descent over home (Mode::is_landing()), then ON_GROUND again; and LANDING in LAND mode."""
+
+    async def scenario(world: SimWorld, gcs: SimGcs) -> None:
+        c = world.vehicles[0]
+        lat, lon, _ = c.frame.to_geodetic(40.0, 0.0, 0.0)
+        items = [
+            _item(0, 16, frame=0),
+            _item(1, 22, alt=10.0),
+            _item(2, 16, round(lat * 1e7), round(lon * 1e7), 10.0),
+            _item(3, 20),
+        ]
+        assert await _upload(gcs, items) == M.MAV_MISSION_ACCEPTED
+        msg_id = M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+        assert await gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100_000) == M.MAV_RESULT_ACCEPTED
+        await asyncio.sleep(0.5)
+        await gcs.set_mode(CopterMode.GUIDED)
+        await gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert await gcs.set_mode(CopterMode.AUTO) == M.MAV_RESULT_ACCEPTED
+        seen: list[tuple[int, float, float]] = []  # landed state, distance from home m, altitude m
+        for _ in range(1200):
+            await asyncio.sleep(0.1)
+            states = gcs.of_type("EXTENDED_SYS_STATE")
+            t = world.truth(0)
+            if states:
+                seen.append((states[-1].landed_state, math.hypot(t.north_m, t.east_m), -t.down_m))
+            if not t.armed and t.landed:
+                break
+        await asyncio.sleep(0.5)
+        order = [m.landed_state for m in gcs.of_type("EXTENDED_SYS_STATE")]
+        phases = [k for k, _ in itertools.groupby(order)]
+        assert phases == [
+            M.MAV_LANDED_STATE_ON_GROUND,
+            M.MAV_LANDED_STATE_TAKEOFF,
+            M.MAV_LANDED_STATE_IN_AIR,
+            M.MAV_LANDED_STATE_LANDING,
+            M.MAV_LANDED_STATE_ON_GROUND,
+        ], phases
+        landing = [(d, alt) for s, d, alt in seen if s == M.MAV_LANDED_STATE_LANDING]
+        far = max(d for s, d, _ in seen if s == M.MAV_LANDED_STATE_IN_AIR)
+        assert far > 35.0  # the mission flew out; the return home was IN_AIR
+        assert max(d for d, _ in landing) < 1.0  # the descent began over home ...
+        assert landing[0][1] > 9.0  # ... from the return altitude
+        # LAND mode is landing from its first moment
+        await gcs.set_mode(CopterMode.GUIDED)
+        await gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 8)
+        await asyncio.sleep(10.0)
+        assert gcs.of_type("EXTENDED_SYS_STATE")[-1].landed_state == M.MAV_LANDED_STATE_IN_AIR
+        assert await gcs.command(M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+        await asyncio.sleep(0.5)
+        assert gcs.of_type("EXTENDED_SYS_STATE")[-1].landed_state == M.MAV_LANDED_STATE_LANDING
+
+    fly(scenario)
