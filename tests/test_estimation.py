@@ -307,7 +307,7 @@ def test_hand_written_process_noise_equals_filterpys(dt_s: float) -> None:
     from filterpy.common import Q_continuous_white_noise
     from scipy.linalg import block_diag
 
-    from swarm_follow.core.estimation import _ca_transition, _white_accel_q, _white_jerk_q
+    from swarm_follow.core.estimation.kalman import _ca_transition, _white_accel_q, _white_jerk_q
 
     expected = block_diag(
         *[Q_continuous_white_noise(dim=3, dt=dt_s, spectral_density=q) for q in (1.5, 1.5, 0.3)]
@@ -322,7 +322,7 @@ def test_hand_written_process_noise_equals_filterpys(dt_s: float) -> None:
 
 def test_decaying_acceleration_prediction_matches_its_ode() -> None:
     """``ȧ = −a/τa``: integrate p, v, a numerically and compare with the closed-form transition."""
-    from swarm_follow.core.estimation import _ca_transition, _prediction_transition
+    from swarm_follow.core.estimation.kalman import _ca_transition, _prediction_transition
 
     tau_a, horizon_s = 1.0, 1.7
     x0 = np.array([1.0, 2.0, 3.0] * 3)
