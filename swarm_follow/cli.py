@@ -601,65 +601,17 @@ def sim(
 
 
 # ---------------------------------------------------------------------------------------------------- bench
-@app.command()
-def bench(
-    controllers: Annotated[str | None, typer.Option(help="Comma-separated laws (default: all).")] = None,
-    estimators: Annotated[str | None, typer.Option(help="Comma-separated estimators (default: all).")] = None,
-    missions: Annotated[str | None, typer.Option(help="Missions, names or paths (default: shipped).")] = None,
-    periods: Annotated[str, typer.Option(help="Broadcast periods, s.")] = "0.05,0.1,0.2,0.5,1.0",
-    loss: Annotated[str, typer.Option(help="Packet loss, percent.")] = "0,10,30",
-    latency: Annotated[str, typer.Option(help="Broadcast latencies, s.")] = "0,0.2",
-    jitter: Annotated[str, typer.Option(help="Broadcast jitters, s.")] = "0,0.05",
-    followers: Annotated[int, typer.Option(help="Followers per flight.")] = 1,
-    quick: Annotated[bool, typer.Option(help="A one-minute subset.")] = False,
-    full: Annotated[bool, typer.Option(help="The whole cross product instead of the pruned matrix.")] = False,
-    realtime: Annotated[bool, typer.Option(help="Real processes and UDP instead of virtual time.")] = False,
-    scale: Annotated[bool, typer.Option(help="Real-time scale runs (1, 5, 10, 20, 50 followers).")] = False,
-    scale_counts: Annotated[str, typer.Option(help="Follower counts of the scale runs.")] = "1,5,10,20",
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/bench"),
-    workers: Annotated[int, typer.Option(help="Parallel flights (processes).")] = 2,
-    seed: Annotated[int, typer.Option(help="Seed of the network model.")] = 0,
-    backend: Annotated[str, typer.Option(help="embedded, or ardupilot (SITL; real time).")] = "embedded",
-    faults: Annotated[bool, typer.Option(help="The fault-injection table instead of the matrix.")] = False,
-    executor: Annotated[
-        str, typer.Option(help="Where virtual-time flights run: local (processes) or ray.")
-    ] = ("local"),
-    address: Annotated[
-        str | None,
-        typer.Option(help="Ray cluster HOST:PORT, ray://HOST:PORT or auto (default: a local Ray)."),
-    ] = None,
-) -> None:
-    """Benchmark the follower laws: controllers × estimators × missions × periods × loss × latency."""
-    import argparse
+@app.command(
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    add_help_option=False,
+)
+def bench(ctx: typer.Context) -> None:
+    """Benchmark the follower laws: controllers × estimators × missions × periods × loss × latency.
 
-    from swarm_follow import bench as bench_module
+    Its options are declared once, in swarm_follow.bench.cli (`swarm-follow bench --help`)."""
+    from swarm_follow.bench.cli import main as bench_main
 
-    if faults:
-        from swarm_follow.faults import run_faults
-
-        raise typer.Exit(run_faults(out, workers=max(1, workers)))
-
-    try:
-        periods_s = bench_module._floats(periods)
-        losses = bench_module._percentages(loss)
-        latencies_s = bench_module._floats(latency)
-        jitters_s = bench_module._floats(jitter)
-        counts = [int(v) for v in bench_module._floats(scale_counts)]
-    except argparse.ArgumentTypeError as exc:
-        fail(str(exc))
-    if not 1 <= workers <= 64:
-        fail(f"--workers must be between 1 and 64, got {workers}")
-    if not 1 <= followers <= 50:
-        fail(f"--followers must be between 1 and 50, got {followers}")
-    code = bench_module.run_bench(
-        controllers=bench_module._names(controllers) if controllers else None,
-        estimators=bench_module._names(estimators) if estimators else None,
-        missions=bench_module._names(missions) if missions else None,
-        periods_s=periods_s, losses=losses, latencies_s=latencies_s, jitters_s=jitters_s,
-        followers=followers, quick=quick, full=full, realtime=realtime, scale=scale, out_dir=out,
-        workers=workers, seed=seed, scale_counts=counts, backend=backend, executor=executor, address=address,
-    )  # fmt: skip
-    raise typer.Exit(code)
+    raise typer.Exit(bench_main(ctx.args))
 
 
 # ---------------------------------------------------------------------------------------------------- tune

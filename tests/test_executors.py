@@ -65,7 +65,7 @@ def test_bench_refuses_a_bad_executor_in_one_line(capsys: pytest.CaptureFixture[
 
 def short_flight(tmp_path: Path) -> tune.TuneFlight:
     cfg = tune.TuneConfig(excerpt_s=15.0, train_missions=("zigzag",), train_periods_s=(0.2,), seed=5)
-    flight = tune._flights(cfg, "train", {"kp_ne": 1.3}, excerpt=True)[1]  # loss 20 %: the seeded model
+    flight = tune.set_flights(cfg, "train", {"kp_ne": 1.3}, excerpt=True)[1]  # loss 20 %: the seeded model
     assert flight.spec.loss == 0.2
     return flight
 
@@ -85,10 +85,10 @@ def test_one_flight_gives_identical_results_locally_and_on_ray(tmp_path: Path) -
     )
     with executors.LocalExecutor(2) as pool:
         local = executors.map_ordered(pool, tune.fly_tune_flight, [flight, flight])
-        bench_local = bench._run_flights([spec], 2, lambda _: None, executor=pool)
+        bench_local = bench.run_flights([spec], 2, lambda _: None, executor=pool)
     with executors.RayExecutor(2) as ray_pool:
         on_ray = executors.map_ordered(ray_pool, tune.fly_tune_flight, [flight])
-        bench_ray = bench._run_flights([spec], 2, lambda _: None, executor=ray_pool)
+        bench_ray = bench.run_flights([spec], 2, lambda _: None, executor=ray_pool)
     assert local[0]["status"] == "ok" and math.isfinite(local[0]["rms_error_m"])
     same_row(local[0], local[1])  # a pure function of its settings and seed
     same_row(local[0], on_ray[0])

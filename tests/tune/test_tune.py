@@ -73,7 +73,7 @@ def test_an_excerpt_flies_the_missions_first_seconds_then_ramps_to_a_hover(tmp_p
 
 def test_training_flights_put_conditions_outer_and_missions_inner() -> None:
     cfg = tune.TuneConfig()
-    flights = tune._flights(cfg, "train", {"kp_ne": 1.5}, excerpt=True)
+    flights = tune.set_flights(cfg, "train", {"kp_ne": 1.5}, excerpt=True)
     assert len(flights) == 4 * 2 * 2
     assert [f.spec.mission for f in flights[:4]] == list(tune.DEFAULT_TRAIN_MISSIONS)
     assert {(f.spec.period_s, f.spec.loss) for f in flights[:4]} == {(0.1, 0.0)}
@@ -81,7 +81,7 @@ def test_training_flights_put_conditions_outer_and_missions_inner() -> None:
         f.excerpt_s == tune.DEFAULT_EXCERPT_S and dict(f.spec.params) == {"kp_ne": 1.5} for f in flights
     )
     assert {f.spec.spacing_m for f in flights} == {tune.TRAIN_SPACING_M}
-    held = tune._flights(cfg, "heldout", {}, excerpt=False)
+    held = tune.set_flights(cfg, "heldout", {}, excerpt=False)
     assert {f.spec.mission for f in held} == {"rotation", "aggressive"} and all(
         f.excerpt_s is None for f in held
     )

@@ -1,6 +1,6 @@
 """The fault-injection table's machinery on one real case (the whole table: `swarm-follow bench --faults`)."""
 
-from swarm_follow.faults import CASES, FaultCase, fly_case
+from swarm_follow.bench.faults import CASES, FaultCase, fly_case
 
 
 def test_cases_cover_the_issue_list() -> None:

@@ -173,7 +173,7 @@ def _row(controller: str, rms: float, **kw: Any) -> dict[str, Any]:
         followers=kw.pop("followers", 1),
         params=kw.pop("params", ()),
     )
-    outcome = bench._empty_outcome(spec, "ok", "")
+    outcome = bench.empty_outcome(spec, "ok", "")
     row = outcome.row
     row.update(
         rms_error_m=rms,
@@ -466,7 +466,7 @@ def test_cpu_sampler_parses_a_synthetic_proc(tmp_path: Path) -> None:
     sampler = bench.CpuSampler(proc_root=tmp_path)
     sampler.sample("follower_2", 42)
     table = sampler.table()
-    tick = bench._CLK_TCK
+    tick = bench.scale._CLK_TCK
     assert table["cpu_s"].iloc[0] == pytest.approx(400 / tick)
     assert table["age_s"].iloc[0] == pytest.approx(1000.0 - 90000 / tick)
     assert math.isnan(table["rss_mb"].iloc[0])  # no status file: no memory figure
@@ -658,7 +658,7 @@ def test_resume_keeps_earlier_flights_and_flies_only_the_rest(tmp_path: Path) ->
         "out_dir": tmp_path / "bench",
     }
     (spec,) = bench.build_matrix(**{k: v for k, v in kwargs.items() if k not in ("workers", "out_dir")})
-    earlier = bench._empty_outcome(spec, "ok", "")
+    earlier = bench.empty_outcome(spec, "ok", "")
     earlier.row.update(
         rms_error_m=0.123, max_error_m=0.5, speed_factor=50.0, wall_time_s=1.0, sim_time_s=50.0
     )

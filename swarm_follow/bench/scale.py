@@ -1,0 +1,410 @@
+"""``swarm-follow bench --scale``: real-time runs of 1 to 50 followers, each process's CPU and memory
+from /proc, a bare 10 ms sleep loop beside them as the baseline, the tick lateness and packet age read
+from the run folders afterwards, and issue 17's real-time targets as checks (docs/design/bench.md)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from swarm_follow import missions, runlog, runner
+from swarm_follow.bench.checks import Check, format_checks, not_evaluated
+from swarm_follow.bench.flight import REALTIME_BASE_PORT, REALTIME_BROADCAST, describe_exception
+from swarm_follow.bench.matrix import DEFAULT_ESTIMATOR, DEFAULT_LAW, FINE_PERIOD_S, REFERENCE_MISSION
+from swarm_follow.bench.results import markdown_table
+
+SCALE_COUNTS: tuple[int, ...] = (1, 5, 10, 20, 50)
+
+
+BASELINE_PERIOD_S = 0.01
+
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def read_proc_cpu(pid: int, proc_root: Path = Path("/proc")) -> tuple[float, float] | None:
+    """``(cpu_s, age_s)`` of a process from ``/proc/<pid>/stat`` (utime + stime; age from its start time
+    and ``/proc/uptime``), or None when it is gone."""
+    try:
+        stat = (proc_root / str(pid) / "stat").read_text()
+        uptime_s = float((proc_root / "uptime").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+    rest = stat.rsplit(")", 1)[-1].split()
+    try:
+        utime, stime, start = int(rest[11]), int(rest[12]), int(rest[19])
+    except (IndexError, ValueError):
+        return None
+    return (utime + stime) / _CLK_TCK, uptime_s - start / _CLK_TCK
+
+
+def read_proc_rss_mb(pid: int, proc_root: Path = Path("/proc")) -> tuple[float, float] | None:
+    """``(rss_mb, peak_rss_mb)`` of a process (``VmRSS`` and ``VmHWM`` of ``/proc/<pid>/status``, MiB), or
+    None when it is gone."""
+    try:
+        status = (proc_root / str(pid) / "status").read_text()
+    except OSError:
+        return None
+    fields: dict[str, float] = {}
+    for line in status.splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            with contextlib.suppress(ValueError, IndexError):
+                fields[key] = float(value.split()[0]) / 1024.0  # kB
+    if "VmRSS" not in fields:
+        return None
+    return fields["VmRSS"], fields.get("VmHWM", fields["VmRSS"])
+
+
+@dataclass
+class CpuSampler:
+    """Keeps each named process's latest ``(cpu_s, age_s)``; ``cpu_fraction`` = cpu_s / age_s; and its
+    peak resident memory (``rss_mb``, MiB; NaN where /proc has no status)."""
+
+    proc_root: Path = Path("/proc")
+    latest: dict[str, tuple[int, float, float]] = field(default_factory=dict)
+    peak_rss_mb: dict[str, float] = field(default_factory=dict)
+
+    def sample(self, name: str, pid: int) -> None:
+        got = read_proc_cpu(pid, self.proc_root)
+        if got is not None:
+            self.latest[name] = (pid, got[0], got[1])
+        rss = read_proc_rss_mb(pid, self.proc_root)
+        if rss is not None:
+            self.peak_rss_mb[name] = max(self.peak_rss_mb.get(name, 0.0), rss[1])
+
+    def table(self) -> pd.DataFrame:
+        return pd.DataFrame(
+            [
+                {
+                    "process": n,
+                    "pid": pid,
+                    "cpu_s": c,
+                    "age_s": a,
+                    "cpu_fraction": c / a if a > 0 else math.nan,
+                    "rss_mb": self.peak_rss_mb.get(n, math.nan),
+                }
+                for n, (pid, c, a) in sorted(self.latest.items())
+            ],
+            columns=["process", "pid", "cpu_s", "age_s", "cpu_fraction", "rss_mb"],
+        )
+
+
+CPU_CSV = "cpu.csv"
+BASELINE_CSV = "baseline_lateness.csv"
+
+
+async def bare_sleep_lateness(duration_s: float, path: Path, period_s: float = BASELINE_PERIOD_S) -> None:
+    """The baseline: a bare ``period_s`` asyncio sleep loop on the same drift-free scheduler as the nodes
+    (:class:`swarm_follow.clock.Ticker`), lateness of each tick appended to ``path`` about once a second."""
+    from swarm_follow.clock import Clock, Ticker
+
+    ticker = Ticker(Clock(), period_s)
+    loop = asyncio.get_running_loop()
+    end_s = loop.time() + duration_s
+    pending: list[str] = []
+    last_flush_s = loop.time()
+    with path.open("w", encoding="utf-8") as f:
+        f.write("lateness_s\n")
+        while loop.time() < end_s:
+            await ticker.wait()
+            pending.append(f"{ticker.lateness_s:.6f}\n")
+            if loop.time() - last_flush_s >= 1.0:
+                f.writelines(pending)
+                f.flush()
+                pending.clear()
+                last_flush_s = loop.time()
+        f.writelines(pending)
+
+
+def _baseline_main(path: str, duration_s: float) -> None:  # pragma: no cover - runs in a child process
+    asyncio.run(bare_sleep_lateness(float(duration_s), Path(path)))
+
+
+def _p99(values: np.ndarray) -> float:
+    v = values[np.isfinite(values)]
+    return float(np.percentile(v, 99)) if v.size else math.nan
+
+
+def analyse_scale_run(run_dir: Path | str) -> dict[str, Any]:
+    """Read a scale run folder: p99/max tick lateness and p99 packet age over every follower (following
+    phase for the age; all ticks for the lateness), CPU per process (``cpu.csv``), baseline lateness
+    (``baseline_lateness.csv``). Missing parts give NaN."""
+    d = Path(run_dir)
+    run = runlog.load_run(d)
+    lateness, age = [], []
+    for df in run.followers.values():
+        if "tick_lateness_s" in df:
+            lateness.append(df["tick_lateness_s"].to_numpy(float))
+        if "master_age_s" in df:
+            following = df["phase"].astype("string").eq("following").fillna(False).to_numpy(bool)
+            age.append(df["master_age_s"].to_numpy(float)[following])
+    lat = np.concatenate(lateness) if lateness else np.array([])
+    ages = np.concatenate(age) if age else np.array([])
+    out: dict[str, Any] = {
+        "followers": len(run.followers),
+        "p99_tick_lateness_s": _p99(lat),
+        "max_tick_lateness_s": float(np.nanmax(lat)) if lat.size else math.nan,
+        "p99_master_age_s": _p99(ages),
+    }
+    cpu_path = d / CPU_CSV
+    if cpu_path.is_file():
+        cpu = pd.read_csv(cpu_path)
+        fol = cpu[cpu["process"].astype(str).str.startswith("follower")]
+        out["cpu_follower_mean"] = float(fol["cpu_fraction"].mean()) if len(fol) else math.nan
+        out["cpu_follower_max"] = float(fol["cpu_fraction"].max()) if len(fol) else math.nan
+        if "rss_mb" in fol:
+            out["rss_follower_mb"] = float(fol["rss_mb"].mean()) if len(fol) else math.nan
+            out["rss_follower_max_mb"] = float(fol["rss_mb"].max()) if len(fol) else math.nan
+        for name in ("master", "simulator"):
+            m = cpu[cpu["process"] == name]
+            out[f"cpu_{name}"] = float(m["cpu_fraction"].iloc[0]) if len(m) else math.nan
+    base_path = d / BASELINE_CSV
+    if base_path.is_file():
+        b = pd.read_csv(base_path)["lateness_s"].to_numpy(float)
+        out["baseline_p99_lateness_s"] = _p99(b)
+        out["baseline_max_lateness_s"] = float(np.nanmax(b)) if b.size else math.nan
+        out["baseline_over_50ms_per_min"] = (
+            float(np.sum(b > 0.05)) / (b.size * BASELINE_PERIOD_S / 60.0) if b.size else math.nan
+        )
+    return out
+
+
+STARTUP_READY_TEXT = "state broadcasts unauthenticated"
+"""What ``swarm-follow node follower`` prints (unsigned, on loopback) once it has imported everything and
+checked its options, just before it connects to its flight controller: the end of its start-up."""
+
+
+async def measure_node_startup(
+    port: int = REALTIME_BASE_PORT - 1, broadcast: str = "127.255.255.255:17649", timeout_s: float = 60.0
+) -> dict[str, float]:
+    """Start-up of one follower node process: seconds from spawning ``swarm-follow node follower`` to
+    :data:`STARTUP_READY_TEXT` on its stderr (interpreter, imports, option checks; ``startup_s`` wall,
+    ``startup_cpu_s`` its CPU time, which a loaded machine does not stretch), and its resident memory then
+    (``startup_rss_mb``, MiB). Its flight controller address (loopback ``port``) has no listener, so it connects to
+    nothing and sends nothing; it is terminated once measured. NaN when the line never came."""
+    started_s = time.perf_counter()
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "swarm_follow", "node", "follower", "--connect", f"tcp:127.0.0.1:{port}",
+        "--slot", "0", "--uavs", "2", "--broadcast", broadcast,
+        stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    out = {"startup_s": math.nan, "startup_cpu_s": math.nan, "startup_rss_mb": math.nan}
+    try:
+        assert process.stderr is not None
+        async with asyncio.timeout(timeout_s):
+            while line := await process.stderr.readline():
+                if STARTUP_READY_TEXT in line.decode(errors="replace"):
+                    out["startup_s"] = time.perf_counter() - started_s
+                    rss, cpu = read_proc_rss_mb(process.pid), read_proc_cpu(process.pid)
+                    if rss is not None:
+                        out["startup_rss_mb"] = rss[0]
+                    if cpu is not None:
+                        out["startup_cpu_s"] = cpu[0]
+                    break
+    except TimeoutError:
+        pass
+    finally:
+        if process.returncode is None:
+            process.terminate()
+        await process.wait()
+    return out
+
+
+FOLLOWER_CPU_TARGET = 0.02
+"""Issue 17: a follower node ≤ 2 % of a core at 10 Hz control and 10 Hz broadcast."""
+SCALE_TARGET_FOLLOWERS = 50
+LATENESS_MARGIN_S = 0.010
+"""Issue 17: with 50 followers, p99 tick lateness within 10 ms of the bare 10 ms sleep loop's."""
+
+
+def scale_checks(table: pd.DataFrame) -> list[Check]:
+    """Issue 17's real-time targets from a ``bench --scale`` table: CPU per follower (the worst run's mean
+    over its followers), p99 tick lateness with 50 followers against the bare loop measured in that run,
+    and the follower's resident memory and start-up time (measured, no target)."""
+    checks: list[Check] = []
+    ok = table[table["status"].astype(str).eq("ok")] if "status" in table else table
+    claim = f"a follower node ≤ {100 * FOLLOWER_CPU_TARGET:g} % of a core at 10 Hz control and broadcast"
+    cpu = ok["cpu_follower_mean"].dropna() if "cpu_follower_mean" in ok else pd.Series(dtype=float)
+    if len(cpu):
+        worst = float(cpu.max())
+        detail = f"worst run {100 * worst:.1f} % (runs with {', '.join(str(int(n)) for n in ok['followers'])} followers)"
+        status = "PASS" if worst <= FOLLOWER_CPU_TARGET else "FAIL"
+        checks.append(Check("follower_cpu", claim, status, detail, worst, FOLLOWER_CPU_TARGET))
+    else:
+        checks.append(not_evaluated("follower_cpu", claim, "an ok scale run with CPU samples"))
+    n = SCALE_TARGET_FOLLOWERS
+    claim = f"{n} followers in real time: p99 tick lateness ≤ bare 10 ms loop's p99 + {1000 * LATENESS_MARGIN_S:g} ms"
+    big = ok[ok["followers"] == n] if "followers" in ok else ok.iloc[0:0]
+    if len(big) and {"p99_tick_lateness_s", "baseline_p99_lateness_s"} <= set(big.columns):
+        lat, base = float(big["p99_tick_lateness_s"].iloc[0]), float(big["baseline_p99_lateness_s"].iloc[0])
+        excess = lat - base
+        detail = f"p99 {1000 * lat:.1f} ms, bare loop p99 {1000 * base:.1f} ms: {1000 * excess:+.1f} ms"
+        status = "PASS" if math.isfinite(excess) and excess <= LATENESS_MARGIN_S else "FAIL"
+        checks.append(Check("scale_50_lateness", claim, status, detail, excess, LATENESS_MARGIN_S))
+    elif "followers" in table and (table["followers"] == n).any():
+        status_text = str(table.loc[table["followers"] == n, "status"].iloc[0])
+        checks.append(Check("scale_50_lateness", claim, "FAIL", f"the run with {n} followers: {status_text}"))
+    else:
+        checks.append(not_evaluated("scale_50_lateness", claim, f"an ok run with {n} followers"))
+    for name, col, what, fmt in (
+        ("follower_rss", "rss_follower_max_mb", "peak resident memory of a follower node", "{:.1f} MiB"),
+        (
+            "follower_startup",
+            "startup_s",
+            "start-up of a follower node (spawn to ready to connect), wall",
+            "{:.2f} s",
+        ),
+        ("follower_startup_cpu", "startup_cpu_s", "start-up of a follower node, its CPU time", "{:.2f} s"),
+    ):
+        values = table[col].dropna() if col in table else pd.Series(dtype=float)
+        if len(values):
+            v = float(values.max())
+            checks.append(Check(name, what, "MEASURED", fmt.format(v), v))
+        else:
+            checks.append(not_evaluated(name, what, col))
+    return checks
+
+
+async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
+    """Run one real-time swarm while sampling CPU and running the baseline loop beside it."""
+    sampler = CpuSampler()
+    folder = realtime.folder.directory
+    baseline = await asyncio.create_subprocess_exec(
+        sys.executable,
+        "-c",
+        "import sys; from swarm_follow.bench.scale import _baseline_main; _baseline_main(sys.argv[1], sys.argv[2])",
+        str(folder / BASELINE_CSV),
+        str(duration_s),
+        stdin=asyncio.subprocess.DEVNULL,
+    )
+    sampler.sample("baseline", baseline.pid)
+
+    async def sample() -> None:
+        while True:
+            children = ([realtime.sim] if realtime.sim is not None else []) + list(realtime.nodes)
+            for child in children:
+                sampler.sample(child.name, child.process.pid)
+            sampler.sample("baseline", baseline.pid)
+            await asyncio.sleep(1.0)
+
+    sampling = asyncio.create_task(sample())
+    try:
+        code = await realtime.run()
+    finally:
+        sampling.cancel()
+        if baseline.returncode is None:
+            baseline.terminate()
+        await baseline.wait()
+        sampler.table().to_csv(folder / CPU_CSV, index=False)
+    return code
+
+
+def run_scale(
+    counts: Sequence[int] = SCALE_COUNTS,
+    *,
+    mission: str = REFERENCE_MISSION,
+    controller: str = DEFAULT_LAW,
+    estimator: str = DEFAULT_ESTIMATOR,
+    period_s: float = FINE_PERIOD_S,
+    out_dir: Path = Path("runs/bench"),
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """Real-time scale runs (module docstring); writes ``scale.csv`` and ``scale.md`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    track = missions.load_mission(missions.find_mission(mission))
+    duration_s = float(getattr(track, "duration_s", 600.0)) + 300.0
+    results: list[dict[str, Any]] = []
+    startup = asyncio.run(measure_node_startup())
+    print(
+        f"follower node start-up: {startup['startup_s']:.2f} s to ready ({startup['startup_cpu_s']:.2f} s CPU), "
+        f"{startup['startup_rss_mb']:.0f} MiB resident"
+    )
+    for n in counts:
+        settings = runner.RunSettings(
+            followers=int(n),
+            mission=mission,
+            controller=controller,
+            estimator=estimator,
+            period_s=period_s,
+            live=False,
+            log_root=out_dir / "scale_runs",
+            seed=seed,
+            base_port=REALTIME_BASE_PORT,
+            broadcast=REALTIME_BROADCAST,
+        )
+        settings.validate()
+        started_s = time.perf_counter()
+        realtime = runner.RealtimeRun(settings)
+        row: dict[str, Any] = {"followers": int(n), "run_dir": str(realtime.folder.directory), **startup}
+        try:
+            code = asyncio.run(_scale_one(realtime, duration_s))
+            row["status"] = "ok" if code == 0 else f"exit {code}"
+        except Exception as exc:  # report and go on with the next size
+            row["status"] = f"failed: {describe_exception(exc)}"
+        row["wall_time_s"] = time.perf_counter() - started_s
+        try:
+            row.update(analyse_scale_run(realtime.folder.directory))
+        except runlog.RunLogError as exc:
+            row["status"] = f"{row['status']}; no logs: {exc}"
+        results.append(row)
+        print(format_scale_row(row))
+    table = pd.DataFrame(results)
+    table.to_csv(out_dir / "scale.csv", index=False)
+    checks = scale_checks(table)
+    print(format_checks(checks))
+    (out_dir / "scale.md").write_text(scale_markdown(table, checks), encoding="utf-8")
+    return results
+
+
+def format_scale_row(row: Mapping[str, Any]) -> str:
+    def ms(key: str) -> str:
+        v = row.get(key, math.nan)
+        return f"{1000 * v:.1f} ms" if isinstance(v, float) and math.isfinite(v) else "–"
+
+    def pct(key: str) -> str:
+        v = row.get(key, math.nan)
+        return f"{100 * v:.1f} %" if isinstance(v, float) and math.isfinite(v) else "–"
+
+    target = row.get("p99_tick_lateness_s", math.nan)
+    met = "met" if isinstance(target, float) and target <= 0.020 else "not met"
+    return (
+        f"{row['followers']:>3} followers: p99 tick lateness {ms('p99_tick_lateness_s')} ({met}, target ≤ 20 ms; "
+        f"bare 10 ms loop p99 {ms('baseline_p99_lateness_s')}), p99 packet age {ms('p99_master_age_s')}, "
+        f"CPU per follower {pct('cpu_follower_mean')} (max {pct('cpu_follower_max')}), simulator "
+        f"{pct('cpu_simulator')}, master {pct('cpu_master')}; {row.get('status')}"
+    )
+
+
+def scale_markdown(table: pd.DataFrame, checks: Sequence[Check] = ()) -> str:
+    cols = (
+        ("followers", "followers", "d"),
+        ("p99_tick_lateness_s", "p99 tick lateness s", ".4f"),
+        ("max_tick_lateness_s", "max tick lateness s", ".3f"),
+        ("baseline_p99_lateness_s", "bare loop p99 s", ".4f"),
+        ("baseline_max_lateness_s", "bare loop max s", ".3f"),
+        ("p99_master_age_s", "p99 packet age s", ".3f"),
+        ("cpu_follower_mean", "CPU/follower", ".3f"),
+        ("cpu_follower_max", "CPU/follower max", ".3f"),
+        ("cpu_simulator", "CPU simulator", ".3f"),
+        ("cpu_master", "CPU master", ".3f"),
+        ("rss_follower_max_mb", "RSS/follower max MiB", ".0f"),
+        ("status", "status", "s"),
+    )
+    text = "# swarm-follow bench --scale (real time)\n\n" + markdown_table(table, cols)
+    if checks:
+        text += "\n\n| status | check | claim | measured |\n|---|---|---|---|\n"
+        text += "\n".join(f"| {c.status} | {c.name} | {c.claim} | {c.detail} |" for c in checks) + "\n"
+    return text
