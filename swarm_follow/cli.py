@@ -726,7 +726,7 @@ def report(
 
     try:
         if budget:
-            from swarm_follow.budget import budget_command
+            from swarm_follow.report.budget import budget_command
 
             raise typer.Exit(budget_command(run_dir))
         code = report_command(run_dir, compare or [], out)

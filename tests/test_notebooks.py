@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from tests.report_run import short_run_dir
+from tests.report.report_run import short_run_dir
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")

@@ -10,8 +10,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swarm_follow import kml, runlog
-from tests.report_run import FOLLOWERS, HOME_ALT_M, SPACING_M, TAKEOFF_ALT_M, short_run_dir
+from swarm_follow import runlog
+from swarm_follow.report import kml
+from tests.report.report_run import FOLLOWERS, HOME_ALT_M, SPACING_M, TAKEOFF_ALT_M, short_run_dir
 
 NS = {"k": kml.KML_NS}
 

@@ -14,12 +14,11 @@ the home's height). Coordinates are ``lon,lat,alt`` in degrees and metres, as KM
 non-finite coordinate are skipped.
 
 :func:`build_kml` and :func:`write_kml` take plain :class:`Track` lists; :func:`run_kml` builds the tracks
-of a run folder (via :func:`swarm_follow.report.prepare_run`) and writes ``tracks.kml``.
+of a run folder (via :func:`swarm_follow.report.data.prepare_run`) and writes ``tracks.kml``.
 """
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
+
+from swarm_follow.report.data import RunData, float_col, prepare_run
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 ALTITUDE_MODES = ("absolute", "relativeToGround", "clampToGround")
@@ -128,6 +129,54 @@ def write_kml(
     return p
 
 
+def write_run_kml(
+    data: RunData, path: str | Path, *, include_slots: bool = True, home_alt_m: float | None = None
+) -> Path:
+    """The run's tracks as KML (the module docstring gives the altitude rule)."""
+    home_alt = home_alt_m if home_alt_m is not None else data.home_alt_m
+    mode = "absolute" if home_alt is not None else "relativeToGround"
+    base = home_alt if home_alt is not None else 0.0
+    m = data.master
+    tracks = [
+        Track(
+            name="master",
+            lat_deg=float_col(m, "lat_deg"),
+            lon_deg=float_col(m, "lon_deg"),
+            alt_m=base + float_col(m, "alt_rel_m"),
+            color_abgr="ff000000",
+            width_px=3.0,
+        )
+    ]
+    for i, (name, f) in enumerate(data.followers.items()):
+        color = palette_color(i)
+        tracks.append(
+            Track(
+                name=f"follower {name}",
+                lat_deg=f.column("lat_deg"),
+                lon_deg=f.column("lon_deg"),
+                alt_m=base + f.column("alt_rel_m"),
+                color_abgr=color,
+            )
+        )
+        if include_slots and len(f.slot_ned_m):
+            s = f.slot_ned_m
+            s = s[np.isfinite(s).all(axis=1)]  # no ideal slot where the master's truth log has ended
+        if include_slots and len(f.slot_ned_m) and len(s):
+            lat, lon, _ = data.frame.to_geodetic(s[:, 0], s[:, 1], np.zeros(len(s)))
+            tracks.append(
+                Track(
+                    name=f"slot {name} (ideal)",
+                    lat_deg=np.asarray(lat, dtype=float),
+                    lon_deg=np.asarray(lon, dtype=float),
+                    alt_m=base - s[:, 2],
+                    color_abgr=color,
+                    dashed=True,
+                    description="where the follower should have been: master truth + rotated offset",
+                )
+            )
+    return write_kml(path, tracks, name=f"swarm-follow {data.directory.name}", altitude_mode=mode)
+
+
 def run_kml(
     run_dir: str | Path,
     path: str | Path | None = None,
@@ -138,17 +187,6 @@ def run_kml(
     """``tracks.kml`` (or ``path``) of a run folder: master, followers and (``include_slots``) their ideal
     slot tracks. ``home_alt_m`` (m AMSL) defaults to the run settings' home altitude when recorded; without
     it the file uses ``relativeToGround``. Raises ValueError (one line) for a folder that is not a run."""
-    from swarm_follow import report
-
-    data = report.prepare_run(run_dir)
+    data = prepare_run(run_dir)
     target = Path(path) if path is not None else data.directory / "tracks.kml"
-    return report.write_run_kml(data, target, include_slots=include_slots, home_alt_m=home_alt_m)
-
-
-def finite_or_none(value: object) -> float | None:
-    """``float(value)`` when it is a finite number, else ``None`` (for optional settings)."""
-    try:
-        f = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        return None
-    return f if math.isfinite(f) else None
+    return write_run_kml(data, target, include_slots=include_slots, home_alt_m=home_alt_m)

@@ -1,4 +1,4 @@
-"""The error budget (swarm_follow.budget, `swarm-follow report --budget`) on a real virtual-time run folder."""
+"""The error budget (swarm_follow.report.budget, `swarm-follow report --budget`) on a real virtual-time run folder."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from swarm_follow import budget, missions, runlog, runner
+from swarm_follow import missions, runlog, runner
 from swarm_follow.cli import app, main
+from swarm_follow.report import budget
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from swarm_follow import report, runlog
-from tests.report_run import FOLLOWERS, SPACING_M, TAKEOFF_ALT_M, short_run_dir
+from tests.report.report_run import FOLLOWERS, SPACING_M, TAKEOFF_ALT_M, short_run_dir
 
 
 @pytest.fixture(scope="module")
