@@ -257,10 +257,8 @@ def test_load_and_summarize_errors(tmp_path: Path) -> None:
         load_run(tmp_path)
 
 
-def test_summary_uses_the_metrics_module(tmp_path: Path) -> None:
-    """A follower lagging 10 m behind its slot: the summary equals metrics.slot_error_m on the same data."""
-    folder = RunFolder(tmp_path)
-    t = np.arange(0.0, 20.0, 0.1)
+def _master_north_at_5_m_s(folder: RunFolder, t: np.ndarray) -> None:
+    """master.csv: flying north at 5 m/s, 10 m up, heading north, its mission phase from 1 s."""
     with folder.csv("master.csv", MASTER_COLUMNS) as m:
         for x in t:
             m.row(
@@ -271,6 +269,13 @@ def test_summary_uses_the_metrics_module(tmp_path: Path) -> None:
                 down_m=-10,
                 heading_rad=0,
             )
+
+
+def test_summary_uses_the_metrics_module(tmp_path: Path) -> None:
+    """A follower lagging 10 m behind its slot: the summary equals metrics.slot_error_m on the same data."""
+    folder = RunFolder(tmp_path)
+    t = np.arange(0.0, 20.0, 0.1)
+    _master_north_at_5_m_s(folder, t)
     with folder.csv("follower_2.csv", FOLLOWER_COLUMNS) as f:
         for x in t:
             f.row(t_s=x, north_m=5 * x - 10, east_m=20, down_m=-10, offset_right_m=20, offset_forward_m=0)
@@ -292,16 +297,7 @@ def test_separation_continues_from_the_truth_where_a_follower_log_stops(tmp_path
     pass (for both), and says from when its track is the truth's; follower 2's own log covers the phase."""
     folder = RunFolder(tmp_path)
     t = np.arange(0.0, 20.0, 0.1)
-    with folder.csv("master.csv", MASTER_COLUMNS) as m:
-        for x in t:
-            m.row(
-                t_s=x,
-                phase="mission" if x >= 1.0 else None,
-                north_m=5 * x,
-                east_m=0,
-                down_m=-10,
-                heading_rad=0,
-            )
+    _master_north_at_5_m_s(folder, t)
     with folder.csv("follower_2.csv", FOLLOWER_COLUMNS) as f:
         for x in t:
             f.row(t_s=x, north_m=5 * x, east_m=20, down_m=-10, offset_right_m=20, offset_forward_m=0)

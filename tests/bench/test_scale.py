@@ -1,0 +1,182 @@
+"""The scale runs' parsing: /proc readings, the CPU sampler, the checks, a synthetic run folder, the bare loop and a real node's start-up."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from swarm_follow import bench, runlog
+from tests.helpers import free_base_port
+
+# ----------------------------------------------------------------------------------------------- scale parsing
+
+
+def test_read_proc_cpu_of_this_process() -> None:
+    got = bench.read_proc_cpu(os.getpid())
+    assert got is not None
+    cpu_s, age_s = got
+    assert cpu_s > 0.0 and age_s > 0.0 and cpu_s < age_s * (os.cpu_count() or 1) + 1.0
+    assert bench.read_proc_cpu(2**31 - 1) is None
+
+
+def test_cpu_sampler_parses_a_synthetic_proc(tmp_path: Path) -> None:
+    (tmp_path / "uptime").write_text("1000.00 1800.00\n")
+    (tmp_path / "42").mkdir()
+    # comm with spaces and a parenthesis; utime 300, stime 100 ticks; start 90000 ticks (900 s at 100 Hz)
+    fields = [
+        "S",
+        "1",
+        "42",
+        "42",
+        "0",
+        "-1",
+        "4194560",
+        "0",
+        "0",
+        "0",
+        "0",
+        "300",
+        "100",
+        "0",
+        "0",
+        "20",
+        "0",
+        "1",
+        "0",
+        "90000",
+    ]
+    (tmp_path / "42" / "stat").write_text(f"42 (python (x) y) {' '.join(fields)} 0 0\n")
+    sampler = bench.CpuSampler(proc_root=tmp_path)
+    sampler.sample("follower_2", 42)
+    table = sampler.table()
+    tick = bench.scale._CLK_TCK
+    assert table["cpu_s"].iloc[0] == pytest.approx(400 / tick)
+    assert table["age_s"].iloc[0] == pytest.approx(1000.0 - 90000 / tick)
+    assert math.isnan(table["rss_mb"].iloc[0])  # no status file: no memory figure
+    (tmp_path / "42" / "status").write_text("Name:\tpython\nVmHWM:\t  204800 kB\nVmRSS:\t  102400 kB\n")
+    sampler.sample("follower_2", 42)
+    (tmp_path / "42" / "status").write_text("Name:\tpython\nVmHWM:\t  153600 kB\nVmRSS:\t  102400 kB\n")
+    sampler.sample("follower_2", 42)  # the largest peak seen is kept
+    assert sampler.table()["rss_mb"].iloc[0] == pytest.approx(200.0)
+
+
+def test_read_proc_rss_of_this_process() -> None:
+    got = bench.read_proc_rss_mb(os.getpid())
+    assert got is not None
+    rss_mb, peak_mb = got
+    assert 1.0 < rss_mb <= peak_mb
+    assert bench.read_proc_rss_mb(2**31 - 1) is None
+
+
+def _scale_table(**overrides: Any) -> pd.DataFrame:
+    rows = [
+        {"followers": 1, "status": "ok", "cpu_follower_mean": 0.015, "p99_tick_lateness_s": 0.004,
+         "baseline_p99_lateness_s": 0.003, "rss_follower_max_mb": 80.0, "startup_s": 1.5, "startup_cpu_s": 1.2},
+        {"followers": 50, "status": "ok", "cpu_follower_mean": 0.019, "p99_tick_lateness_s": 0.025,
+         "baseline_p99_lateness_s": 0.020, "rss_follower_max_mb": 82.0, "startup_s": 1.5, "startup_cpu_s": 1.2},
+    ]  # fmt: skip
+    rows[1].update(overrides)
+    return pd.DataFrame(rows)
+
+
+def test_scale_checks_pass_and_fail_with_numbers() -> None:
+    checks = {c.name: c for c in bench.scale_checks(_scale_table())}
+    assert {n: c.status for n, c in checks.items()} == {
+        "follower_cpu": "PASS",
+        "scale_50_lateness": "PASS",
+        "follower_rss": "MEASURED",
+        "follower_startup": "MEASURED",
+        "follower_startup_cpu": "MEASURED",
+    }
+    assert checks["follower_cpu"].measured == pytest.approx(0.019)  # the worst run
+    assert checks["scale_50_lateness"].measured == pytest.approx(0.005)
+    assert (
+        checks["follower_rss"].measured == pytest.approx(82.0) and "82.0 MiB" in checks["follower_rss"].detail
+    )
+    failed = {
+        c.name: c for c in bench.scale_checks(_scale_table(cpu_follower_mean=0.05, p99_tick_lateness_s=0.035))
+    }
+    assert failed["follower_cpu"].status == "FAIL" and "5.0 %" in failed["follower_cpu"].detail
+    assert failed["scale_50_lateness"].status == "FAIL" and "+15.0 ms" in failed["scale_50_lateness"].detail
+    broken_50 = {c.name: c for c in bench.scale_checks(_scale_table(status="exit 1"))}
+    assert (
+        broken_50["scale_50_lateness"].status == "FAIL" and "exit 1" in broken_50["scale_50_lateness"].detail
+    )
+    assert broken_50["follower_cpu"].measured == pytest.approx(0.015)  # only the ok runs count
+    without_50 = {c.name: c for c in bench.scale_checks(_scale_table(followers=20))}
+    assert without_50["scale_50_lateness"].status == "NOT EVALUATED"
+    text = bench.scale_markdown(_scale_table(), bench.scale_checks(_scale_table()))
+    assert "| PASS | follower_cpu |" in text and "| MEASURED | follower_startup |" in text
+
+
+async def test_node_startup_measures_a_real_follower_process() -> None:
+    # a real `swarm-follow node follower` process, its flight controller port closed: nothing is flown
+    out = await bench.measure_node_startup(port=free_base_port(1), broadcast="127.255.255.255:17648")
+    assert math.isfinite(out["startup_s"]) and out["startup_s"] > 0.0  # the ready line came
+    assert out["startup_rss_mb"] > 1.0 and out["startup_cpu_s"] > 0.0
+
+
+def _scale_folder(tmp_path: Path) -> Path:
+    d = tmp_path / "run"
+    d.mkdir()
+    pd.DataFrame(
+        {
+            "t_s": [0.0, 1.0],
+            "phase": ["mission", "mission"],
+            "north_m": 0.0,
+            "east_m": 0.0,
+            "down_m": 0.0,
+            "heading_rad": 0.0,
+        }
+    ).to_csv(d / runlog.MASTER_LOG, index=False)
+    rng = np.random.default_rng(1)
+    for k in (2, 3):
+        lateness = np.concatenate([np.full(980, 0.001), np.full(20, 0.030)])
+        rng.shuffle(lateness)
+        phase = ["following"] * 900 + ["landing"] * 100
+        age = np.concatenate([np.full(900, 0.05), np.full(100, 5.0)])  # the landing ages do not count
+        pd.DataFrame(
+            {"t_s": np.arange(1000) * 0.1, "tick_lateness_s": lateness, "phase": phase, "master_age_s": age}
+        ).to_csv(d / runlog.follower_log_name(k), index=False)
+    pd.DataFrame(
+        {
+            "process": ["follower_2", "follower_3", "master", "simulator"],
+            "pid": [1, 2, 3, 4],
+            "cpu_s": [1.0, 3.0, 2.0, 8.0],
+            "age_s": [100.0] * 4,
+            "cpu_fraction": [0.01, 0.03, 0.02, 0.08],
+        }
+    ).to_csv(d / bench.CPU_CSV, index=False)
+    pd.DataFrame({"lateness_s": np.concatenate([np.zeros(5990), np.full(10, 0.1)])}).to_csv(
+        d / bench.BASELINE_CSV, index=False
+    )
+    return d
+
+
+def test_analyse_scale_run_on_a_synthetic_folder(tmp_path: Path) -> None:
+    out = bench.analyse_scale_run(_scale_folder(tmp_path))
+    assert out["followers"] == 2
+    assert out["p99_tick_lateness_s"] == pytest.approx(0.030, abs=1e-3)  # 2 % of ticks at 30 ms
+    assert out["max_tick_lateness_s"] == pytest.approx(0.030)
+    assert out["p99_master_age_s"] == pytest.approx(0.05)
+    assert out["cpu_follower_mean"] == pytest.approx(0.02) and out["cpu_follower_max"] == pytest.approx(0.03)
+    assert out["cpu_simulator"] == pytest.approx(0.08)
+    assert out["baseline_max_lateness_s"] == pytest.approx(0.1)
+    assert out["baseline_over_50ms_per_min"] == pytest.approx(10.0)  # 10 overruns in 60 s of 10 ms ticks
+    line = bench.format_scale_row({**out, "status": "ok"})
+    assert "p99 tick lateness 30.0 ms (not met" in line and "CPU per follower 2.0 %" in line
+
+
+async def test_bare_sleep_loop_writes_its_lateness(tmp_path: Path) -> None:
+    path = tmp_path / "baseline.csv"
+    await bench.bare_sleep_lateness(0.3, path)
+    values = pd.read_csv(path)["lateness_s"].to_numpy(float)
+    assert 10 <= values.size <= 31 and np.all(values >= 0.0)
+    await asyncio.sleep(0)
