@@ -1,50 +1,6 @@
 """Loop design for the follower with python-control: the model, the gains, the margins.
 
-Model of the follower
----------------------
-The follower commands a velocity ``u`` (per axis, NED) and its flight controller's velocity loop follows
-it. Linearised, the response is a first-order lag with a gain and a pure delay:
-
-    V(s)/U(s) = K·e^{−θs} / (τs + 1),      P(s) = X(s)/U(s) = K·e^{−θs} / (s (τs + 1)).
-
-ArduCopter also shapes a velocity target with acceleration and jerk limits (WPNAV_ACCEL / PSC_JERK_XY);
-those saturations are **ignored in the linear model** (small-signal design; the controller's own command
-acceleration limit keeps large transients out of them). The delay ``θ`` lumps the command link, the age
-of the follower's own-state telemetry and, for a loop sampled every ``T`` with a zero-order hold, ``T/2``
-(:func:`loop_delay_s`). It enters python-control as a Padé approximation (``ct.pade``).
-
-:func:`fit_velocity_response` fits ``(τ, θ, K)`` to any recorded command/response pair by least squares
-(scipy), so the model can be refitted to the embedded simulator's and ArduPilot SITL's step responses.
-Fit on steps small enough not to hit the acceleration limit (e.g. 1 m/s): a rate-limited response is not a
-first-order lag and the fit would return an inflated ``τ``.
-
-The default law (``ffpid``)
----------------------------
-With slot position ``r`` (its velocity ``ṙ`` and acceleration ``r̈`` known from the estimator) and error
-``e = r − x``:
-
-    u = ṙ + τ_ff·r̈ + kp·e + ki∫e + kd·ė,      ė = ṙ − ẋ (measured velocities, never a difference quotient)
-
-The feed-forward inverts the lag (``P(s)·(s + τs²) = K·e^{−θs}``), so with ``K = 1`` and no delay the slot
-is tracked exactly and the feedback only rejects what the model misses. The feedback loop is
-
-    L(s) = C(s) P(s),   C(s) = kp + ki/s + kd·s.
-
-Gains from a crossover ``ωc`` and a phase margin ``φm`` (:func:`design_ffpid`), in closed form: with the
-integral zero a decade (``integral_ratio``) below crossover, ``ki = kp·ωi``, the controller's phase at
-``ωc`` is ``atan(kd·ωc/kp − ωi/ωc)`` and its magnitude ``kp/cos φc``. The plant's phase there is
-``−90° − atan(ωc τ) − ωc θ``; so the lead needed is ``φc = φm − 90° + atan(ωc τ) + ωc θ`` and
-
-    kd/kp = (tan φc + ωi/ωc)/ωc,      kp = ωc·√(1 + (ωc τ)²)·cos φc / K.
-
-The result is then checked with ``ct.stability_margins`` on the Padé model (gain and phase margin,
-crossover), ``ct.bandwidth`` on ``L/(1+L)`` and ``ct.step_info`` on its step response.
-
-Why the thesis' v3 lags
------------------------
-v3 is ``u = kp·e + kd·ė`` with no feed-forward. For a slot moving at constant speed ``v`` the steady error
-of this type-1 loop is ``e_ss = lim s→0 s·E(s) = v / (K·kp)``: with kp = 0.2 that is 25 m at 5 m/s.
-:func:`thesis_pid_margins` reports it with the loop's margins.
+The model, the default law's closed-form gains and why the thesis' v3 lags: docs/design/loop-design.md.
 """
 
 from __future__ import annotations
@@ -213,7 +169,7 @@ def design_ffpid(
 ) -> tuple[AxisGains, LoopMargins]:
     """Feedback gains of one ``ffpid`` axis placing crossover at ``crossover_hz`` with ``phase_margin_deg``.
 
-    ``integral_ratio`` puts the integral zero at ``ratio·ωc`` (0 for a PD). Closed form (module docstring),
+    ``integral_ratio`` puts the integral zero at ``ratio·ωc`` (0 for a PD). Closed form (docs/design/loop-design.md),
     then verified on the Padé model. Raises ValueError when the target is unreachable with a PD lead
     (the required controller phase would exceed ±80°).
     """

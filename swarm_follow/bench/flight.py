@@ -50,7 +50,7 @@ class FollowerAnalysis:
 def analyse_flight(
     master: pd.DataFrame, followers: Mapping[str, pd.DataFrame]
 ) -> dict[str, FollowerAnalysis]:
-    """Error series, overshoot and required slot motion per follower (module docstring), over the mission
+    """Error series, overshoot and required slot motion per follower (docs/design/bench.md), over the mission
     phase. The logs must be in one frame (:func:`swarm_follow.runner.common_frame`)."""
     run = runlog.Run(directory=Path("."), master=master, followers=dict(followers))
     interval = run.mission_interval_s()

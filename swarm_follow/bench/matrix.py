@@ -303,7 +303,7 @@ def build_matrix(
     seed: int = 0,
     sweeps: bool = True,
 ) -> list[FlightSpec]:
-    """The flights to fly, in a stable order, without duplicates (module docstring: blocks A–F)."""
+    """The flights to fly, in a stable order, without duplicates (docs/design/bench.md: blocks A–G)."""
     from swarm_follow import missions as missions_module
 
     cs = list(controllers) if controllers is not None else _all_controllers()

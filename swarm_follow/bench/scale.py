@@ -321,7 +321,7 @@ def run_scale(
     out_dir: Path = Path("runs/bench"),
     seed: int = 0,
 ) -> list[dict[str, Any]]:
-    """Real-time scale runs (module docstring); writes ``scale.csv`` and ``scale.md`` into ``out_dir``."""
+    """Real-time scale runs (docs/design/bench.md); writes ``scale.csv`` and ``scale.md`` into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     track = missions.load_mission(missions.find_mission(mission))

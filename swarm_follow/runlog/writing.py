@@ -54,7 +54,7 @@ def format_value(value: Any) -> str:
 
 class CsvLog:
     """A CSV file with a header, written a row at a time; flushed at least every ``flush_interval_s`` of
-    wall time and on close. ``row()`` never raises for bad values (see module docstring)."""
+    wall time and on close. ``row()`` never raises for bad values (docs/design/runlog.md)."""
 
     def __init__(self, path: Path, columns: Sequence[Column | str], *, flush_interval_s: float = 1.0) -> None:
         self.path = Path(path)

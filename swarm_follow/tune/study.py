@@ -176,7 +176,7 @@ def defaults_trial(study: Any, flights: int) -> Any | None:
 
 
 def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quiet: bool = False) -> None:
-    """Fly trials until the study has ``cfg.trials`` finished ones (module docstring)."""
+    """Fly trials until the study has ``cfg.trials`` finished ones (docs/design/tune.md)."""
     optuna = import_optuna()
     state = optuna.trial.TrialState
     dists = _distributions(cfg)
