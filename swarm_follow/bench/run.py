@@ -28,10 +28,7 @@ from swarm_follow.bench.flight import (
 )
 from swarm_follow.bench.matrix import (
     DEFAULT_ESTIMATOR,
-    DEFAULT_JITTERS_S,
-    DEFAULT_LATENCIES_S,
     DEFAULT_LAW,
-    DEFAULT_LOSSES,
     DEFAULT_PERIODS_S,
     FINE_PERIOD_S,
     MISSION_FOLLOWERS,
@@ -163,30 +160,23 @@ def report(out_dir: Path | str, *, rows: pd.DataFrame | None = None, quiet: bool
 
 def run_bench(
     *,
-    controllers: Sequence[str] | None = None,
-    estimators: Sequence[str] | None = None,
-    missions: Sequence[str] | None = None,
-    periods_s: Sequence[float] = DEFAULT_PERIODS_S,
-    losses: Sequence[float] = DEFAULT_LOSSES,
-    latencies_s: Sequence[float] = DEFAULT_LATENCIES_S,
-    jitters_s: Sequence[float] = DEFAULT_JITTERS_S,
-    followers: int = 1,
-    quick: bool = False,
     realtime: bool = False,
     scale: bool = False,
     out_dir: Path | str = Path("runs/bench"),
     workers: int = 2,
     seed: int = 0,
-    full: bool = False,
     scale_counts: Sequence[int] = SCALE_COUNTS,
     resume: bool = False,
     backend: str = "embedded",
     executor: str = "local",
     address: str | None = None,
+    **matrix: Any,
 ) -> int:
     """``swarm-follow bench``: fly the matrix, write the outputs, print the checks. Returns the exit code:
     0 when every flight flew (targets not met are results, not errors), 1 if any failed, 2 on bad settings.
 
+    ``matrix``: :func:`build_matrix`'s keyword arguments (the axes, ``followers``, ``quick``, ``full``), its
+    defaults where not given; ``seed`` goes to it too.
     ``realtime``: the same matrix over real processes (:class:`swarm_follow.runner.RealtimeRun`), one flight
     at a time; flights with loss or latency (modelled in virtual time only) are skipped. ``scale``: the
     real-time scale runs (:func:`run_scale`) instead of the matrix. ``resume``: keep the flights already in
@@ -196,10 +186,10 @@ def run_bench(
     out = Path(out_dir)
     try:
         if scale:
-            mission = missions[0] if missions else REFERENCE_MISSION
-            law = controllers[0] if controllers else DEFAULT_LAW
-            est = estimators[0] if estimators else DEFAULT_ESTIMATOR
-            period = base_value([float(p) for p in periods_s], FINE_PERIOD_S)
+            mission = (matrix.get("missions") or [REFERENCE_MISSION])[0]
+            law = (matrix.get("controllers") or [DEFAULT_LAW])[0]
+            est = (matrix.get("estimators") or [DEFAULT_ESTIMATOR])[0]
+            period = base_value([float(p) for p in matrix.get("periods_s", DEFAULT_PERIODS_S)], FINE_PERIOD_S)
             results = run_scale(
                 scale_counts,
                 mission=mission,
@@ -210,19 +200,7 @@ def run_bench(
                 seed=seed,
             )
             return 0 if all(r.get("status") == "ok" for r in results) else 1
-        specs = build_matrix(
-            controllers=controllers,
-            estimators=estimators,
-            missions=missions,
-            periods_s=periods_s,
-            losses=losses,
-            latencies_s=latencies_s,
-            jitters_s=jitters_s,
-            followers=followers,
-            quick=quick,
-            full=full,
-            seed=seed,
-        )
+        specs = build_matrix(seed=seed, **matrix)
         if workers < 1:
             raise BenchError(f"workers must be ≥ 1, got {workers}")
         executors.make_executor(executor, workers, address, check_only=True)
