@@ -44,6 +44,6 @@ DEFAULT_GAINS = FfpidGains(
     lead_s=0.52,
 )
 """``design.design_default_gains()`` for the default loop models (crossover 0.15 Hz, 60° phase margin),
-written out (tests/test_design.py checks they agree)."""
+written out (tests/tune/test_design.py checks they agree)."""
 
 __all__ = ["DEFAULT_GAINS", "THESIS_GAINS_D", "THESIS_GAINS_NE", "AxisGains", "FfpidGains"]

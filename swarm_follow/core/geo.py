@@ -22,7 +22,7 @@ with no flat-earth linearisation:
    (``tan β = (1 − f) tan φ``; four fixed iterations, far beyond convergence for any terrestrial height),
    and the pole-safe height ``h = p cosφ + z sinφ − a²/N``.
 
-Accuracy (measured by ``tests/test_geo.py``): a NED → geodetic → NED round trip anywhere within 10 km of the
+Accuracy (measured by ``tests/core/test_geo.py``): a NED → geodetic → NED round trip anywhere within 10 km of the
 reference (heights −100…+2000 m) returns to within 1e-8 m (float64 ECEF resolution is about 1e-9 m). Because
 NED is a *tangent plane*, a point at the reference height 10 km away has ``down ≈ +7.85 m`` (d²/2R: the
 earth curves away below the plane), and its horizontal NED norm is shorter than the distance along the

@@ -125,7 +125,7 @@ class KalmanEstimator(_EstimatorBase):
     deviation per sample ``σ = 0.5·Δa_M``, i.e. the continuous PSD ``q = σ²/T = 0.25·j_max²·T`` (m²/s⁵),
     with ``T = nominal_period_s`` (0.1 s, the default broadcast period): ``q = 0.625`` for 5 m/s³. (A larger
     q, e.g. matching a 1 s period, extrapolates noisy acceleration over long gaps and loses to ``cv`` on
-    gentle flights; tests/test_estimation.py measures that comparison.) The estimate at ``now`` is
+    gentle flights; tests/core/test_estimation.py measures that comparison.) The estimate at ``now`` is
     ``F(now − t_k) x_k`` (the filter itself is not advanced by ``estimate``).
 
     Predicting to ``now`` over a long horizon (1 s packets, losses), a constant acceleration overshoots at
