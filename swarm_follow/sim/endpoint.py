@@ -56,20 +56,18 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed
-from swarm_follow.sim.copter import (
-    GLOBAL_FRAMES,
-    LOCAL_FRAMES,
+from swarm_follow.sim.copter import SimCopter
+from swarm_follow.sim.follow import LeadPosition
+from swarm_follow.sim.mission_items import GLOBAL_FRAMES, LOCAL_FRAMES, MissionItem
+from swarm_follow.sim.state import (
     CopterEvent,
     CopterMode,
     HomeChanged,
     MissionCurrentChanged,
-    MissionItem,
     MissionItemReached,
-    SimCopter,
     StatusText,
     wrap_pi,
 )
-from swarm_follow.sim.follow import LeadPosition
 
 log = logging.getLogger(__name__)
 
