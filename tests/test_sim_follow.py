@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from swarm_follow.mavlink.connection import memory_pipe
 from swarm_follow.sim.copter import DEFAULT_PARAMS, CopterMode, ParamType, SimCopter, StatusText
 from swarm_follow.sim.endpoint import MavlinkEndpoint
-from swarm_follow.sim.endpoint import _lead_position as _lead_position_of
+from swarm_follow.sim.endpoint.connection import _lead_position as _lead_position_of
 from swarm_follow.sim.follow import (
     TIMEOUT_MS,
     JitterCorrection,
