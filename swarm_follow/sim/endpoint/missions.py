@@ -141,32 +141,35 @@ class MissionProtocol(Channel):
         c.set_guided_target(0x0DF8, target, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
         self._mission_ack(msg, M.MAV_MISSION_ACCEPTED, 0)
 
-    def _on_mission_request_list(self, msg: Any) -> None:
+    def _download_items(self, msg: Any) -> tuple[int, list[MissionItem]] | None:
+        """The mission type a download request asks for and its items, or None when refused (answered with
+        DENIED during an upload, UNSUPPORTED for an unknown type)."""
         if not self._for_us(msg):
-            return
+            return None
         if self._upload is not None:
+            # our own requests are MISSION_REQUEST(_INT) too, but addressed to the client: this is a download
             self._mission_ack(msg, M.MAV_MISSION_DENIED, getattr(msg, "mission_type", 0))
-            return
+            return None
         mtype = getattr(msg, "mission_type", 0)
         items = self._items(mtype)
         if items is None:
             self._mission_ack(msg, M.MAV_MISSION_UNSUPPORTED, mtype)
+            return None
+        return mtype, items
+
+    def _on_mission_request_list(self, msg: Any) -> None:
+        download = self._download_items(msg)
+        if download is None:
             return
+        mtype, items = download
         count = max(len(items), 1) if mtype == 0 else len(items)
         self.send(M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), count, mtype))
 
     def _on_mission_request(self, msg: Any) -> None:
-        if not self._for_us(msg):
+        download = self._download_items(msg)
+        if download is None:
             return
-        if self._upload is not None:
-            # our own requests are MISSION_REQUEST(_INT) too, but addressed to the client: this is a download
-            self._mission_ack(msg, M.MAV_MISSION_DENIED, getattr(msg, "mission_type", 0))
-            return
-        mtype = getattr(msg, "mission_type", 0)
-        items = self._items(mtype)
-        if items is None:
-            self._mission_ack(msg, M.MAV_MISSION_UNSUPPORTED, mtype)
-            return
+        mtype, items = download
         c = self.copter
         if mtype == 0 and msg.seq == 0:
             lat, lon, alt = c.home_geodetic
@@ -177,46 +180,34 @@ class MissionProtocol(Channel):
             self._mission_ack(msg, M.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
         current = 1 if (mtype == 0 and msg.seq == c.mission_current) else 0
-        dst = (msg.get_srcSystem(), msg.get_srcComponent())
+        x: float
+        y: float
         if msg.get_type() == "MISSION_REQUEST_INT":
-            self.send(
-                M.MAVLink_mission_item_int_message(
-                    *dst,
-                    msg.seq,
-                    item.frame,
-                    item.command,
-                    current,
-                    item.autocontinue,
-                    item.param1,
-                    item.param2,
-                    item.param3,
-                    item.param4,
-                    item.x,
-                    item.y,
-                    item.z,
-                    mtype,
-                )
-            )
-        else:
+            build, x, y = M.MAVLink_mission_item_int_message, item.x, item.y
+        else:  # legacy MISSION_ITEM: degrees for global frames
             glob = item.frame in GLOBAL_FRAMES
-            self.send(
-                M.MAVLink_mission_item_message(
-                    *dst,
-                    msg.seq,
-                    item.frame,
-                    item.command,
-                    current,
-                    item.autocontinue,
-                    item.param1,
-                    item.param2,
-                    item.param3,
-                    item.param4,
-                    item.x * 1e-7 if glob else float(item.x),
-                    item.y * 1e-7 if glob else float(item.y),
-                    item.z,
-                    mtype,
-                )
+            build = M.MAVLink_mission_item_message
+            x = item.x * 1e-7 if glob else float(item.x)
+            y = item.y * 1e-7 if glob else float(item.y)
+        self.send(
+            build(
+                msg.get_srcSystem(),
+                msg.get_srcComponent(),
+                msg.seq,
+                item.frame,
+                item.command,
+                current,
+                item.autocontinue,
+                item.param1,
+                item.param2,
+                item.param3,
+                item.param4,
+                x,
+                y,
+                item.z,
+                mtype,
             )
+        )
 
     def _on_mission_clear_all(self, msg: Any) -> None:
         if not self._for_us(msg):
