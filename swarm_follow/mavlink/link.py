@@ -1,35 +1,8 @@
 """The asyncio MAVLink link: one pymavlink codec over one :class:`ByteStream`, talking to one vehicle.
 
-Model
------
-A :class:`MavlinkLink` owns a single MAVLink 2 codec of pymavlink's ``ardupilotmega`` dialect. Everything
-it sends is encoded in one place (:meth:`MavlinkLink.send`), so the packet sequence numbers count up by one
-per packet as receivers expect. :meth:`MavlinkLink.run` is the link's life: a receive loop and a 1 Hz GCS
-heartbeat, both under one ``asyncio.TaskGroup``; it returns when the stream closes and cleans up when
-cancelled.
-
-Receiving: the link cuts frames out of the byte stream itself (:class:`~swarm_follow.mavlink.framing.FrameDecoder`) and decodes each with the codec's
-``decode``; malformed, CRC-bad or unknown-id frames are counted (:attr:`MavlinkLink.bad_packets`) and
-skipped one byte at a time, so they never raise and never swallow the good packets behind them. Each
-decoded message
-
-1. goes to the raw handlers (:meth:`on_any`, every system: relays, logging);
-2. is dropped for *state* unless it comes from the target vehicle. The target is fixed by the first
-   HEARTBEAT of a vehicle component (autopilot not ``MAV_AUTOPILOT_INVALID``, type not GCS) of the
-   configured ``target_system`` or, if none was configured, of any system. ArduPilot routes traffic it
-   receives on one link out of its others, so on a shared link the other vehicles' messages arrive too;
-3. becomes the latest message of its type (:meth:`last`, stamped with the loop clock), goes to the handlers
-   registered for its type (:meth:`on`) and wakes matching waiters (:meth:`wait_for`, :meth:`messages`).
-
-Request/response (:meth:`command_long`, :meth:`get_param`, :meth:`set_param`, :meth:`upload_mission`)
-registers its waiter *before* sending, waits ``timeout_s`` on the loop clock and retransmits up to
-``retries`` times. The loop clock (``loop.time()``) is the only clock used, so the link runs unchanged on
-:mod:`swarm_follow.vtime`'s virtual-time loop. Link health is :attr:`MavlinkLink.heartbeat_age_s`.
-
-Beside the link: :mod:`~swarm_follow.mavlink.framing` (cutting frames out of the byte stream),
-:mod:`~swarm_follow.mavlink.params` and :mod:`~swarm_follow.mavlink.mission` (the two protocols' exchanges),
-:mod:`~swarm_follow.mavlink.errors`. All errors derive from :class:`VehicleError`; this module re-exports
-them and :class:`~swarm_follow.mavlink.mission.MissionItem`.
+How it receives, whom it takes as its vehicle, and how requests are retried: ``docs/design/mavlink.md``.
+All errors derive from :class:`VehicleError`; this module re-exports them and
+:class:`~swarm_follow.mavlink.mission.MissionItem`.
 """
 
 from __future__ import annotations
@@ -40,7 +13,6 @@ import contextlib
 import logging
 import math
 from collections.abc import AsyncGenerator, Callable, Iterator, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -63,6 +35,7 @@ from swarm_follow.mavlink.errors import (
 )
 from swarm_follow.mavlink.framing import FrameDecoder
 from swarm_follow.mavlink.mission import MissionItem
+from swarm_follow.mavlink.subscription import CLOSED, Received, Subscription
 
 __all__ = [
     "GCS_SYSTEM_ID",
@@ -98,44 +71,6 @@ _MESSAGE_CLASSES: dict[str, Any] = {
 
 
 # ------------------------------------------------------------------------------------------------ the link
-@dataclass(frozen=True)
-class Received:
-    """A message with its receive time on the loop clock."""
-
-    msg: MAVLinkMessage
-    received_s: float
-
-
-_CLOSED = object()
-
-
-class _Subscription:
-    """Matching messages of some types, queued (oldest dropped when full) until taken."""
-
-    def __init__(self, types: tuple[str, ...], predicate: Callable[[Any], bool] | None, maxsize: int) -> None:
-        self.types = types
-        self.predicate = predicate
-        self.queue: asyncio.Queue[Any] = asyncio.Queue(maxsize=maxsize)
-
-    def offer(self, item: object) -> None:
-        if self.queue.full():
-            self.queue.get_nowait()
-        self.queue.put_nowait(item)
-
-    async def get(self, timeout_s: float | None) -> MAVLinkMessage:
-        """The next matching message; ``TimeoutError`` after ``timeout_s``; :class:`LinkClosed` on close."""
-        if timeout_s is None:
-            item = await self.queue.get()
-        else:
-            async with asyncio.timeout(timeout_s):
-                item = await self.queue.get()
-        if item is _CLOSED:
-            self.queue.put_nowait(_CLOSED)  # keep later gets failing too
-            raise LinkClosed("MAVLink link closed")
-        assert isinstance(item, mavlink.MAVLink_message)
-        return item
-
-
 class _StreamFile:
     """The file-like object pymavlink's ``MAVLink.send`` writes encoded packets to."""
 
@@ -151,7 +86,7 @@ def _is_vehicle_heartbeat(msg: MAVLinkMessage) -> bool:
 
 
 class MavlinkLink:
-    """An asyncio MAVLink 2 link to one vehicle over a byte stream (see the module docstring)."""
+    """An asyncio MAVLink 2 link to one vehicle over a byte stream (``docs/design/mavlink.md``)."""
 
     def __init__(
         self,
@@ -184,7 +119,7 @@ class MavlinkLink:
         """Period of our own GCS HEARTBEAT (``None``: send none)."""
         self._handlers: dict[str, list[Handler]] = collections.defaultdict(list)
         self._raw_handlers: list[Handler] = []
-        self._subscriptions: dict[str, list[_Subscription]] = collections.defaultdict(list)
+        self._subscriptions: dict[str, list[Subscription]] = collections.defaultdict(list)
         self._last: dict[str, Received] = {}
         self._command_locks: dict[int, asyncio.Lock] = collections.defaultdict(asyncio.Lock)
         self._mission_lock = asyncio.Lock()
@@ -253,7 +188,7 @@ class MavlinkLink:
         self.stream.close()
         for subs in self._subscriptions.values():
             for sub in subs:
-                sub.offer(_CLOSED)
+                sub.offer(CLOSED)
         self._target_found.set()  # wake waiters; they check `closed`
 
     async def _receive_loop(self) -> None:
@@ -377,14 +312,14 @@ class MavlinkLink:
         predicate: Callable[[Any], bool] | None = None,
         *,
         maxsize: int = 256,
-    ) -> Iterator[_Subscription]:
+    ) -> Iterator[Subscription]:
         """Queue the target's messages of the given types that match ``predicate`` while in the block."""
         types = (msg_types,) if isinstance(msg_types, str) else tuple(msg_types)
         for t in types:
             self._check_type(t)
-        sub = _Subscription(types, predicate, maxsize)
+        sub = Subscription(types, predicate, maxsize)
         if self._closed:
-            sub.offer(_CLOSED)
+            sub.offer(CLOSED)
         for t in types:
             self._subscriptions[t].append(sub)
         try:
