@@ -38,6 +38,17 @@ class ByteStream(Protocol):
     def closed(self) -> bool: ...
 
 
+class StreamFile:
+    """The file-like object pymavlink's ``MAVLink.send`` writes encoded packets to: each packet goes to a
+    :class:`ByteStream`."""
+
+    def __init__(self, stream: ByteStream) -> None:
+        self.stream = stream
+
+    def write(self, data: bytes) -> None:
+        self.stream.write(bytes(data))
+
+
 class _QueuedStream:
     """The receiving half the in-memory, UDP and serial streams share: received chunks are queued until
     read, and one reader waits on a future woken by each arrival and by ``close``."""

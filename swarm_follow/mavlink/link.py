@@ -18,7 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.mavlink import mission, params
-from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed
+from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed, StreamFile
 from swarm_follow.mavlink.errors import (
     CommandRefused,
     CommandTimeout,
@@ -71,14 +71,6 @@ _MESSAGE_CLASSES: dict[str, Any] = {
 
 
 # ------------------------------------------------------------------------------------------------ the link
-class _StreamFile:
-    """The file-like object pymavlink's ``MAVLink.send`` writes encoded packets to."""
-
-    def __init__(self, stream: ByteStream) -> None:
-        self.stream = stream
-
-    def write(self, data: bytes) -> None:
-        self.stream.write(bytes(data))
 
 
 def _is_vehicle_heartbeat(msg: MAVLinkMessage) -> bool:
@@ -104,7 +96,7 @@ class MavlinkLink:
         self.stream = stream
         """The byte stream under the link."""
         self._mav = mavlink.MAVLink(
-            _StreamFile(stream), srcSystem=source_system, srcComponent=source_component
+            StreamFile(stream), srcSystem=source_system, srcComponent=source_component
         )
         self._frames = FrameDecoder(self._mav)
         self.source_system = source_system

@@ -126,19 +126,20 @@ class Airframe(CopterState):
     def _update_noise(self, dt_s: float) -> None:
         if self.gps_noise_m > 0.0:
             # first-order Gauss-Markov GPS error, correlation time 5 s, stationary std gps_noise_m
-            tau_s = 5.0
-            alpha = math.exp(-dt_s / tau_s)
-            sigma = self.gps_noise_m * math.sqrt(1.0 - alpha * alpha)
-            noise = self.rng.normal(0.0, sigma, 3)
-            for i in range(3):
-                self._gps_err[i] = alpha * self._gps_err[i] + float(noise[i]) * (0.5 if i == 2 else 1.0)
+            self._gauss_markov(self._gps_err, dt_s, 5.0, self.gps_noise_m, 0.5)
         if self.wind_gust_m_s > 0.0:
-            tau_s = 3.0
-            alpha = math.exp(-dt_s / tau_s)
-            sigma = self.wind_gust_m_s * math.sqrt(1.0 - alpha * alpha)
-            noise = self.rng.normal(0.0, sigma, 3)
-            for i in range(3):
-                self._gust[i] = alpha * self._gust[i] + float(noise[i]) * (0.3 if i == 2 else 1.0)
+            self._gauss_markov(self._gust, dt_s, 3.0, self.wind_gust_m_s, 0.3)
+
+    def _gauss_markov(
+        self, state: list[float], dt_s: float, tau_s: float, std: float, down_scale: float
+    ) -> None:
+        """Advance a first-order Gauss-Markov process (NED, in place) of correlation time ``tau_s`` and
+        stationary std ``std`` (``down_scale`` of it along the vertical)."""
+        alpha = math.exp(-dt_s / tau_s)
+        sigma = std * math.sqrt(1.0 - alpha * alpha)
+        noise = self.rng.normal(0.0, sigma, 3)
+        for i in range(3):
+            state[i] = alpha * state[i] + float(noise[i]) * (down_scale if i == 2 else 1.0)
 
     def _update_battery(self, dt_s: float, flying: bool) -> None:
         self.current_a = 15.0 if (flying and not self.landed) else (2.0 if self.armed else 0.5)

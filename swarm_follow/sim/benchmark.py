@@ -27,18 +27,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed
+from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed, StreamFile
 from swarm_follow.mavlink.connstr import open_connection
 
 M = mavlink2
-
-
-class _W:
-    def __init__(self, stream: ByteStream) -> None:
-        self.stream = stream
-
-    def write(self, data: bytes) -> None:
-        self.stream.write(bytes(data))
 
 
 @dataclass
@@ -50,7 +42,7 @@ class _Client:
     n_msgs: int = 0
 
     def __post_init__(self) -> None:
-        self.mav = M.MAVLink(_W(self.stream), srcSystem=255, srcComponent=190)
+        self.mav = M.MAVLink(StreamFile(self.stream), srcSystem=255, srcComponent=190)
 
     async def read(self) -> None:
         parser = M.MAVLink(None)

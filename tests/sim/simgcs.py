@@ -9,17 +9,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed
+from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed, StreamFile
 
 M = mavlink2
-
-
-class _W:
-    def __init__(self, stream: ByteStream) -> None:
-        self.stream = stream
-
-    def write(self, data: bytes) -> None:
-        self.stream.write(bytes(data))
 
 
 class SimGcs:
@@ -27,7 +19,7 @@ class SimGcs:
 
     def __init__(self, stream: ByteStream, sysid: int = 255) -> None:
         self.stream = stream
-        self.mav = M.MAVLink(_W(stream), srcSystem=sysid, srcComponent=190)
+        self.mav = M.MAVLink(StreamFile(stream), srcSystem=sysid, srcComponent=190)
         self.received: list[Any] = []
         self._event = asyncio.Event()
         self._task = asyncio.get_running_loop().create_task(self._reader())

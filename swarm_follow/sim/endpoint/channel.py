@@ -12,7 +12,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from swarm_follow.mavlink.connection import ByteStream
+from swarm_follow.mavlink.connection import ByteStream, StreamFile
 from swarm_follow.sim.copter import SimCopter
 
 log = logging.getLogger(__name__)
@@ -27,23 +27,13 @@ _FTP_ERR_UNKNOWN_COMMAND = 7
 _FTP_ERR_FILE_NOT_FOUND = 10
 
 
-class _Writer:
-    """File-like adapter so pymavlink's ``MAVLink.send`` writes into a ByteStream."""
-
-    def __init__(self, stream: ByteStream) -> None:
-        self.stream = stream
-
-    def write(self, data: bytes) -> None:
-        self.stream.write(bytes(data))
-
-
 class Channel:
     """The state of one client connection and what every part of the endpoint uses to answer on it."""
 
     def __init__(self, copter: SimCopter, stream: ByteStream) -> None:
         self.copter = copter
         self.stream = stream
-        self.mav = mavlink2.MAVLink(_Writer(stream), srcSystem=copter.sysid, srcComponent=1)
+        self.mav = mavlink2.MAVLink(StreamFile(stream), srcSystem=copter.sysid, srcComponent=1)
         self.mav.robust_parsing = True
         self._intervals_s: dict[str, float] = {}  # message name → interval (s); absent/0 = off
         self._next_due_s: dict[str, float] = {}
