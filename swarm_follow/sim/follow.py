@@ -1,79 +1,7 @@
 """ArduPilot's AP_Follow (the lead estimator behind Copter's FOLLOW mode, mode 23), as a pure model.
 
 Modelled on ArduCopter V4.7.0-dev (commit 90700977): ``libraries/AP_Follow/AP_Follow.cpp`` and
-``ArduCopter/mode_follow.cpp``. No I/O and no clocks: the copter calls :meth:`LeadFollower.handle_message`
-for every MAVLink message it receives, :meth:`LeadFollower.update_estimates` once per physics step (Copter
-does it in ``read_inertia``, a fast task before the mode runs) and reads :meth:`LeadFollower.offset_target`
-when it flies FOLLOW. Times are integer milliseconds of the follower's own clock, as ``AP_HAL::millis()``.
-
-Message intake (``handle_msg``, ``should_handle_message``, ``handle_global_position_int_message``)
-----------------------------------------------------------------------------------------------------
-* Every message first runs the 10 s check: no lead position for 10 s → the estimate is invalid and a
-  FOLL_SYSID that was adopted automatically is cleared back to 0.
-* A GLOBAL_POSITION_INT is taken only when FOLL_ENABLE is set, the *sender* sysid is not our own MAV_SYSID
-  and (FOLL_SYSID = 0 or sender = FOLL_SYSID); with FOLL_SYSID = 0 the first sender is adopted (the
-  parameter itself is set, as ``_sysid.set()`` does). lat = lon = 0 is rejected; so is ``hdg`` > 36000
-  (unknown) with FOLL_OFS_TYPE 1; otherwise an unknown heading keeps the previous one.
-* Position: FOLL_ALT_TYPE 1 takes ``relative_alt`` as height above *this* vehicle's home, 0 takes ``alt``
-  AMSL; both become NED metres about this vehicle's EKF origin. Velocity from ``vx, vy, vz`` (cm/s). GLOBAL
-  _POSITION_INT carries no acceleration and no heading rate: both stay 0.
-* Time: the lead's ``time_boot_ms`` is mapped onto our clock by ArduPilot's ``JitterCorrection`` (max lag
-  500 ms, 100 samples): offset = the smallest (arrival − sent) seen, so the *age* used below counts the
-  transport delay of the fastest packet as zero and never more than 500 ms.
-* After an update, ``estimate_error_too_large`` invalidates the estimate when it is more than
-  FOLL_ACCEL_NE·(1.5 s)² from the new sample (5.6 m by default), or its velocity more than the jerk-limited
-  Δv of 3 s (6.25 m/s); vertical likewise with FOLL_ACCEL_D / FOLL_JERK_D.
-
-Estimate (``update_estimates``), once per step, ``dt`` = now − the (corrected) time of the latest sample
-------------------------------------------------------------------------------------------------------
-The sample is dead-reckoned: ``p_r = p_msg + v_msg·dt`` (+ ½·a·dt², a = 0 from GLOBAL_POSITION_INT),
-``ψ_r = hdg + ψ̇·dt`` (ψ̇ = 0). Then, with the kinematic shaping **off** (any of FOLL_ACCEL_NE, FOLL_JERK_NE,
-FOLL_ACCEL_D, FOLL_JERK_D, FOLL_ACCEL_H, FOLL_JERK_H ≤ 0: the swarm's baseline writes FOLL_ACCEL_H 0)::
-
-    p_lead = p_r,  v_lead = v_msg,  ψ_lead = ψ_r                      (re-initialised every step)
-    p_target = p_lead + R(ψ_lead)·(FOLL_OFS_X, _Y, _Z)   (FOLL_OFS_TYPE 1: X forward, Y right, Z down)
-    p_target = p_lead + (FOLL_OFS_X, _Y, _Z)             (FOLL_OFS_TYPE 0: north, east, down)
-    v_target = v_lead
-
-With the shaping **on** (ArduPilot's default, all six > 0) the estimate is a kinematic state of its own:
-each step it is integrated over the time since the last estimate, then its horizontal acceleration is
-shaped towards ``(p_r, v_msg)`` by ``shape_pos_vel_accel_xy`` (FOLL_ACCEL_NE, FOLL_JERK_NE, no speed
-limit); its *vertical* part is only integrated, never shaped (as in this build: it drifts until the
-5.6 m check below re-initialises it); the heading is shaped by ``shape_angle_vel_accel`` (FOLL_ACCEL_H,
-FOLL_JERK_H, in deg/s² and deg/s³) and integrated. With FOLL_OFS_TYPE 1 this build then adds
-``(ofs × ẑ)·|ofs|·ψ̇`` to the target velocity and ``(ofs × ẑ)·|ofs|·ψ̈`` to its acceleration (ofs rotated to
-NED): the rigid-body term would be ``ψ̇·(ẑ × ofs)``, so it has the wrong sign and an extra factor |ofs|
-(fixed upstream after this build); on a 50 m slot a ±2° heading wobble makes it huge.
-
-Either way the estimate is invalid (FOLLOW holds) when the latest sample is older than 3 s
-(AP_FOLLOW_TIMEOUT_MS, not configurable), when this vehicle has no position, or when FOLL_DIST_MAX > 0 and
-the *undelayed* lead sample is more than FOLL_DIST_MAX from this vehicle (3-D distance, to the lead itself,
-not to the slot).
-All-zero offsets are initialised on the first valid estimate to where the vehicle is relative to the lead
-("Relative follow offset loaded"; FOLL_OFS_TYPE 0: "N-E-D follow offset loaded" and FOLL_OFS_TYPE set to 0)
-and cleared again when FOLLOW is left.
-
-What mode FOLLOW does with it (``ModeFollow::run``)
----------------------------------------------------
-In this build FOLLOW gives the offset point's position *and* velocity to the position controller
-(``input_pos_vel_accel_NE_cm`` / ``_U_cm``, speed and acceleration limits WPNAV_SPEED, WPNAV_ACCEL,
-WPNAV_SPEED_UP/DN, WPNAV_ACCEL_Z, the correction not limiting the total): the same jerk-limited shaper as a
-GUIDED position+velocity target, ``v_in = v_target + sqrt_controller(p_target − p_traj)`` with the
-correction limited to WPNAV_SPEED (and the target acceleration as feed-forward: 0 unless shaping is on).
-**FOLL_POS_P is not used by Copter in this build** (it was the gain of the older law
-``v = v_lead + FOLL_POS_P·(p_target − p)``; the parameter is still stored and reported). Yaw
-(FOLL_YAW_BEHAVE): 0 keeps the current heading target; 1 "face the lead" computes the angle of
-``p_lead[m] − pos_target[cm]`` (a units mix-up in this build, reproduced: the vehicle points roughly away
-from its EKF origin rather than at the lead) when the lead is more than 1 m from the origin; 2 the lead's
-heading (and its rate, always 0 here); 3 the offset velocity's direction when faster than 1 m/s. Invalid
-estimate: velocity 0 (brake to a hover, no position hold target), heading held.
-
-Not modelled (read the source for these)
-----------------------------------------
-* FOLLOW_TARGET messages (and the rule that once they are used GLOBAL_POSITION_INT is ignored), the mount
-  option (FOLL_OPTIONS bit 0), the ``distance/bearing to target`` reporting (NAV_CONTROLLER_OUTPUT), the
-  onboard FOLL log, 32-bit millisecond wrap-around. Geodetic conversion is exact (ECEF) instead of
-  ArduPilot's flat-earth ``get_distance_NE``: centimetres apart at these ranges.
+``ArduCopter/mode_follow.cpp``; what it models and what not: ``docs/design/simulator.md``, "FOLLOW".
 """
 
 from __future__ import annotations
@@ -280,7 +208,7 @@ def _wrap_pi(angle_rad: float) -> float:
 
 
 class LeadFollower:
-    """AP_Follow's state for one vehicle (see the module docstring). ``params`` is the vehicle's parameter
+    """AP_Follow's state for one vehicle (``docs/design/simulator.md``, "FOLLOW"). ``params`` is the vehicle's parameter
     table (read live; FOLL_SYSID and FOLL_OFS_* are written back where AP_Follow sets them)."""
 
     def __init__(self, params: MutableMapping[str, float]) -> None:
@@ -414,7 +342,7 @@ class LeadFollower:
     # ------------------------------------------------------------------ estimate
 
     def update_estimates(self, now_ms: int, own_pos_ned_m: Vec3 | None) -> None:
-        """``AP_Follow::update_estimates`` (see the module docstring), once per step."""
+        """``AP_Follow::update_estimates`` (``docs/design/simulator.md``, "FOLLOW"), once per step."""
         if not self.have_target(now_ms):
             self.estimate_valid = False
             return
