@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from swarm_follow.sim.poscontrol import PositionControl
-from swarm_follow.sim.state import CopterMode, ModeTargets, _Guided, _Yaw, wrap_pi
+from swarm_follow.sim.state import AutoYaw, CopterMode, GuidedTarget, ModeTargets, wrap_pi
 
 # type_mask bits (POSITION_TARGET_TYPEMASK)
 MASK_POS_IGNORE = 0x007
@@ -21,8 +21,10 @@ class GuidedMode(PositionControl):
 
     def guided_stop(self) -> None:
         """Hold at the stopping point (``ModeGuided::init(true)``), e.g. after an invalid target."""
-        self._guided = _Guided(submode="pos", pos_ned_m=self._stopping_point(), update_time_s=self.time_s)
-        self._yaw = _Yaw(mode="hold", target_rad=self._yaw_cmd_rad)
+        self._guided = GuidedTarget(
+            submode="pos", pos_ned_m=self._stopping_point(), update_time_s=self.time_s
+        )
+        self._yaw = AutoYaw(mode="hold", target_rad=self._yaw_cmd_rad)
 
     def set_guided_target(
         self,
@@ -79,12 +81,12 @@ class GuidedMode(PositionControl):
             return True
         # yaw: Copter's set_yaw_state: angle wins over rate; neither → default auto-yaw (WP_YAW_BEHAVIOR)
         if not yaw_ignore:
-            self._yaw = _Yaw(mode="fixed", target_rad=wrap_pi(yaw_rad))
+            self._yaw = AutoYaw(mode="fixed", target_rad=wrap_pi(yaw_rad))
         elif not yaw_rate_ignore:
-            self._yaw = _Yaw(mode="rate", target_rad=self._yaw_cmd_rad, rate_rad_s=yaw_rate_rad_s)
+            self._yaw = AutoYaw(mode="rate", target_rad=self._yaw_cmd_rad, rate_rad_s=yaw_rate_rad_s)
         else:
             behaviour = int(self._p("WP_YAW_BEHAVIOR"))
-            self._yaw = _Yaw(mode="look_ahead" if behaviour != 0 else "hold", target_rad=self._yaw_cmd_rad)
+            self._yaw = AutoYaw(mode="look_ahead" if behaviour != 0 else "hold", target_rad=self._yaw_cmd_rad)
         return True
 
     def _set_guided_submode(
@@ -97,7 +99,7 @@ class GuidedMode(PositionControl):
     ) -> None:
         if self._guided.submode != submode and self._guided.submode == "takeoff":
             self._reset_trajectory()
-        self._guided = _Guided(
+        self._guided = GuidedTarget(
             submode=submode, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, update_time_s=now
         )
 
@@ -113,12 +115,12 @@ class GuidedMode(PositionControl):
         timed_out = (self.time_s - g.update_time_s) > max(params["GUID_TIMEOUT"], 0.1)
         if g.submode == "takeoff":
             if abs(self.pos[2] - g.pos_ned_m[2]) < 0.1 and abs(self.vel[2]) < 0.2:
-                self._guided = _Guided(submode="pos", pos_ned_m=g.pos_ned_m, update_time_s=self.time_s)
+                self._guided = GuidedTarget(submode="pos", pos_ned_m=g.pos_ned_m, update_time_s=self.time_s)
             return g.pos_ned_m, zero, zero, speed_h, speed_up, speed_dn
         if g.submode == "pos":
             return g.pos_ned_m, zero, zero, speed_h, speed_up, speed_dn
         if timed_out and self._yaw.mode == "rate":
-            self._yaw = _Yaw(mode="hold", target_rad=self._yaw_cmd_rad)
+            self._yaw = AutoYaw(mode="hold", target_rad=self._yaw_cmd_rad)
         if g.submode == "posvel":
             vel = zero if timed_out else g.vel_ned_m_s
             acc = zero if timed_out else g.acc_ned_m_s2

@@ -9,7 +9,7 @@ from swarm_follow.core.shaping import sqrt_controller
 from swarm_follow.sim import follow as ap_follow
 from swarm_follow.sim.guided import GuidedMode
 from swarm_follow.sim.scurve import StraightSCurve
-from swarm_follow.sim.state import SEVERITY_INFO, ModeTargets, _Yaw, wrap_pi
+from swarm_follow.sim.state import SEVERITY_INFO, AutoYaw, ModeTargets, wrap_pi
 
 
 class NavigationModes(GuidedMode):
@@ -30,7 +30,7 @@ class NavigationModes(GuidedMode):
         speed_dn = params["WPNAV_SPEED_DN"] / 100.0
         target = self.follow.offset_target()
         if target is None:
-            self._yaw = _Yaw(mode="hold", target_rad=self._yaw_cmd_rad)
+            self._yaw = AutoYaw(mode="hold", target_rad=self._yaw_cmd_rad)
             return None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), math.inf, speed_up, speed_dn
         yaw_rad, _yaw_rate = ap_follow.follow_yaw_rad(
             int(params["FOLL_YAW_BEHAVE"]),
@@ -38,7 +38,7 @@ class NavigationModes(GuidedMode):
             (self._traj_pos[0], self._traj_pos[1], self._traj_pos[2]),
             self._yaw_cmd_rad,
         )
-        self._yaw = _Yaw(mode="fixed", target_rad=wrap_pi(yaw_rad))
+        self._yaw = AutoYaw(mode="fixed", target_rad=wrap_pi(yaw_rad))
         return target.pos_ned_m, target.vel_ned_m_s, target.acc_ned_m_s2, speed_h, speed_up, speed_dn
 
     def handle_lead_message(self, sender_sysid: int, lead: ap_follow.LeadPosition | None) -> bool:

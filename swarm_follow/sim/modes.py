@@ -10,10 +10,10 @@ from swarm_follow.sim.state import (
     SEVERITY_CRITICAL,
     SEVERITY_INFO,
     SEVERITY_WARNING,
+    AutoYaw,
     CopterMode,
+    GuidedTarget,
     HomeChanged,
-    _Guided,
-    _Yaw,
 )
 
 SUPPORTED_MODES = frozenset(
@@ -77,8 +77,10 @@ class ModeMachine(AutoMission):
         self._reset_trajectory()
         m = self.mode
         if m == CopterMode.GUIDED:
-            self._guided = _Guided(submode="pos", pos_ned_m=self._stopping_point(), update_time_s=self.time_s)
-            self._yaw = _Yaw(mode="hold", target_rad=self.yaw_rad)
+            self._guided = GuidedTarget(
+                submode="pos", pos_ned_m=self._stopping_point(), update_time_s=self.time_s
+            )
+            self._yaw = AutoYaw(mode="hold", target_rad=self.yaw_rad)
         elif m == CopterMode.RTL:
             self._rtl_stage = "climb"
             self._rtl_stage_time_s = self.time_s
@@ -91,7 +93,7 @@ class ModeMachine(AutoMission):
             if self.mission_current < 1:
                 self._set_mission_current(1)
         self._hold_pos = self._stopping_point()
-        self._yaw = _Yaw(mode="hold", target_rad=self.yaw_rad) if m != CopterMode.GUIDED else self._yaw
+        self._yaw = AutoYaw(mode="hold", target_rad=self.yaw_rad) if m != CopterMode.GUIDED else self._yaw
 
     def arm(self, force: bool = False) -> bool:
         if self.armed:
@@ -111,7 +113,7 @@ class ModeMachine(AutoMission):
             self._emit(HomeChanged())
         self._reset_trajectory()
         if self.mode == CopterMode.GUIDED:
-            self._guided = _Guided(submode="pos", pos_ned_m=tuple(self.pos), update_time_s=self.time_s)  # type: ignore[arg-type]
+            self._guided = GuidedTarget(submode="pos", pos_ned_m=tuple(self.pos), update_time_s=self.time_s)  # type: ignore[arg-type]
         return True
 
     def disarm(self, force: bool = False) -> bool:
@@ -135,6 +137,6 @@ class ModeMachine(AutoMission):
         self._landed_since_s = None
         self._reset_trajectory()
         target = (self.pos[0], self.pos[1], self.home_ned_m[2] - alt_rel_m)
-        self._guided = _Guided(submode="takeoff", pos_ned_m=target, update_time_s=self.time_s)
-        self._yaw = _Yaw(mode="hold", target_rad=self.yaw_rad)
+        self._guided = GuidedTarget(submode="takeoff", pos_ned_m=target, update_time_s=self.time_s)
+        self._yaw = AutoYaw(mode="hold", target_rad=self.yaw_rad)
         return True

@@ -90,7 +90,7 @@ def wrap_pi(angle_rad: float) -> float:
 
 
 @dataclass
-class _Guided:
+class GuidedTarget:
     """The GUIDED sub-mode and target, as ArduCopter's ModeGuided keeps it."""
 
     submode: str = "pos"  # pos | posvel | velaccel | accel | takeoff
@@ -101,7 +101,7 @@ class _Guided:
 
 
 @dataclass
-class _Yaw:
+class AutoYaw:
     """The auto-yaw state: hold | fixed (target) | rate | look_ahead (face direction of travel)."""
 
     mode: str = "hold"
@@ -189,8 +189,8 @@ class CopterState:
         self._pos_err_h = (0.0, 0.0)
         self._vel_err_h = (0.0, 0.0)
         self._yaw_cmd_rad = self.yaw_rad
-        self._guided = _Guided()
-        self._yaw = _Yaw(target_rad=self.yaw_rad)
+        self._guided = GuidedTarget()
+        self._yaw = AutoYaw(target_rad=self.yaw_rad)
         self._landed_since_s: float | None = 0.0
         self._touchdown_since_s: float | None = None
         self._rtl_stage = ""
