@@ -1,49 +1,6 @@
 """Master flights: CSV "pilot tracks" (flown in GUIDED) and QGC WPL 110 waypoint files (flown in AUTO).
 
-Pilot track (``.csv``)
-----------------------
-A table of velocity + yaw commands that the master node replays in GUIDED, standing in for a person with an
-RC transmitter::
-
-    # comment lines start with '#'; blank lines are ignored
-    time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg
-    0,0,0,0,0
-    2,0,0,0,0
-    4,5,0,0,0
-
-* ``time_s`` starts at exactly 0 and strictly increases; at least two rows.
-* Velocities are earth-frame NED in m/s (``vel_d_m_s`` positive = descend); the 3-D speed of a row must
-  not exceed :data:`MAX_SPEED_M_S`.
-* ``yaw_deg`` is the compass heading the master holds (0 = north, 90 = east). It is interpolated on the
-  numbers *as written*, not along the shortest arc, so ``0 → 360`` over 24 s is one full turn clockwise at
-  15 °/s and ``350 → 10`` is a 340° turn anticlockwise; write ``350 → 370`` for the short way. The yaw rate
-  between two rows may not exceed :data:`MAX_YAW_RATE_DEG_S`.
-* **Between rows, commands are linearly interpolated** (first-order hold). Ramps are thus explicit and a
-  step is written as two rows close in time (e.g. 0.5 s apart: a 10 m/s change becomes a 20 m/s² ramp,
-  which the copter's own acceleration limits then shape). Before ``t = 0`` the first row holds; after the
-  last row the command is zero velocity with the last yaw (the master stops and hovers).
-
-:meth:`PilotTrack.command_at` gives ``(vel_n_m_s, vel_e_m_s, vel_d_m_s, yaw_rad)`` at any time;
-:meth:`PilotTrack.predicted_track` integrates the interpolated velocity (exact trapezoids) into the NED track
-an ideal vehicle would fly, for plots and bounds.
-
-Waypoint mission (``.waypoints``, or ``.txt`` whose first line is the WPL header)
----------------------------------------------------------------------------------
-The QGroundControl / Mission Planner format: first line ``QGC WPL 110``, then one tab-separated line per item
-``seq current frame command param1 param2 param3 param4 lat lon alt autocontinue``; item 0 is home. Frames
-are MAV_FRAME values (0 global AMSL, 3 relative to home, 10 terrain, 2 mission, and their ``_INT`` twins 5,
-6, 11); commands are MAV_CMD values as pymavlink knows them. :meth:`WaypointMission.mission_items_int` gives
-the MISSION_ITEM_INT fields (``x``/``y`` as 1e-7 degree integers) for an upload.
-
-Errors and lookup
------------------
-Every problem raises :class:`MissionError` whose message is one line naming the file, the line and what is
-wrong, e.g. ``missions/foo.csv:12: vel_n_m_s is not a number: 'abc'``.
-
-:func:`find_mission` resolves a bare name such as ``upv_followme`` to the shipped ``missions/`` folder of the
-repository (``Path(__file__).parents[1] / "missions"``: the project is installed editable, so the shipped
-files are found from the installed package too); anything that looks like a path is taken as a path.
-:func:`load_mission` loads by extension and accepts the same names.
+The two file formats, their rules and how a mission is found by name: ``docs/design/missions.md``.
 """
 
 from __future__ import annotations

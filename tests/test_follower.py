@@ -327,7 +327,7 @@ def test_a_follower_node_that_raises_dies_alone_and_the_truth_covers_its_copter(
         def broken(*_: Any, **__: Any) -> None:
             raise RuntimeError("injected fault")
 
-        node._record_tick = broken
+        node.record_tick = broken
 
     settings = RunSettings(followers=2, mission=str(short_mission), sim_params=dict(IDEAL_ATTITUDE))
     result = fly_virtual(settings, during=kill_follower_3, max_sim_time_s=400.0)

@@ -167,9 +167,7 @@ def test_killed_master_is_a_lost_master(swarm: Swarm) -> None:
         assert phases[-3:] == ["holding", "landing", "landed"], phases
 
 
-SPOOFER = r"""
-import random, socket, struct, sys, time
-from swarm_follow.core import wire
+SPOOF_SOCKETS = r"""
 port, seconds = int(sys.argv[1]), float(sys.argv[2])
 rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -178,7 +176,16 @@ rx.bind(("0.0.0.0", port))
 rx.settimeout(0.5)
 tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
-rng, captured, sent, deadline = random.Random(3), [], 0, time.monotonic() + seconds
+"""
+"""The spoofers' sockets: ``rx`` hears the swarm's broadcast port beside the nodes, ``tx`` broadcasts."""
+
+SPOOFER = (
+    r"""
+import random, socket, struct, sys, time
+from swarm_follow.core import wire
+"""
+    + SPOOF_SOCKETS
+    + r"""rng, captured, sent, deadline = random.Random(3), [], 0, time.monotonic() + seconds
 while time.monotonic() < deadline and sent < 20000:   # bounded in time and count
     try:
         data, _ = rx.recvfrom(2048)
@@ -197,6 +204,7 @@ while time.monotonic() < deadline and sent < 20000:   # bounded in time and coun
         sent += 1
 print(sent, flush=True)
 """
+)
 
 
 def test_a_spoofing_process_on_the_port_never_moves_a_follower(swarm: Swarm) -> None:
@@ -310,17 +318,12 @@ def test_replayed_master_packets_after_a_silence_never_move_a_follower_even_a_re
     assert after["packets_rejected"].iloc[-1] - after["packets_rejected"].iloc[0] >= 0.9 * recorded
 
 
-FAR_SPOOFER = r"""
+FAR_SPOOFER = (
+    r"""
 import socket, struct, sys, time
-port, seconds = int(sys.argv[1]), float(sys.argv[2])
-rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-rx.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
-rx.bind(("0.0.0.0", port))
-rx.settimeout(0.5)
-tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-tx.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
-tx.bind(("0.0.0.0", 0))
+"""
+    + SPOOF_SOCKETS
+    + r"""tx.bind(("0.0.0.0", 0))
 own_port = tx.getsockname()[1]
 sent, deadline = 0, time.monotonic() + seconds
 while time.monotonic() < deadline and sent < 20000:   # bounded in time and count
@@ -346,6 +349,7 @@ while time.monotonic() < deadline and sent < 20000:   # bounded in time and coun
         sent += 1
 print(sent, flush=True)
 """
+)
 
 
 def test_without_a_key_a_forged_master_far_away_is_refused_and_the_follower_holds(swarm: Swarm) -> None:

@@ -82,7 +82,7 @@ def _summary(tmp_path: Path) -> dict[str, object]:
 
 needs_sitl_command = pytest.mark.skipif(
     not _sitl_command_registered(),
-    reason="`swarm-follow sitl` is not registered in swarm_follow/cli.py yet (swarm_follow.sitl.cli.register)",
+    reason="`swarm-follow sitl` is not registered (swarm_follow/cli/sim.py)",
 )
 
 

@@ -298,14 +298,15 @@ def test_a_study_writes_its_outputs_resumes_and_gives_the_same_trials_on_ray(tmp
 
 
 def test_a_parameters_file_reaches_the_follower_processes(tmp_path: Path) -> None:
-    """run's settings carry the file's parameters; each follower process gets them as --controller-param,
-    and the follower command line takes them back (through the same parser)."""
-    from swarm_follow.cli import _params
+    """run's settings carry the file's parameters; each follower process gets them in its config file
+    (``--config``), and the follower command line reads them back (through the same loader)."""
+    from swarm_follow.nodes.configfile import load_config
+    from swarm_follow.nodes.follower_config import FollowerConfig
     from swarm_follow.runner import RealtimeRun, RunSettings
 
     best = tmp_path / "best.json"
     best.write_text(json.dumps({"controller": "ffpid", "params": {"kp_ne": 1.25, "i_zone_m": 0.4}}))
     settings = RunSettings(controller_params=_law_params("ffpid", best, None), log_root=tmp_path / "runs")
-    args = RealtimeRun(settings)._safety_args()
-    pairs = [args[i + 1] for i, a in enumerate(args) if a == "--controller-param"]
-    assert _params("--controller-param", pairs) == {"kp_ne": 1.25, "i_zone_m": 0.4}
+    args = RealtimeRun(settings).node_argv(1)
+    config = load_config(FollowerConfig, Path(args[args.index("--config") + 1]), "follower")
+    assert config.controller_params == {"kp_ne": 1.25, "i_zone_m": 0.4}

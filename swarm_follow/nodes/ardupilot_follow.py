@@ -42,14 +42,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.clock import Ticker
 from swarm_follow.core import controllers, safety, wire
-from swarm_follow.nodes.common import brake_safely, request_telemetry
+from swarm_follow.nodes.common import brake_safely, take_off
+from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
 if TYPE_CHECKING:
     from swarm_follow.nodes.follower import FollowerNode
 
 log = logging.getLogger("swarm_follow.ardupilot_follow")
 
-CONTROLLER_NAME = "ardupilot-follow"
+CONTROLLER_NAME = ARDUPILOT_FOLLOW
+"""The controller name of this baseline (one constant: :data:`swarm_follow.nodes.follower_config.ARDUPILOT_FOLLOW`)."""
 FOLLOW_MODE = 23
 HEARTBEAT_PERIOD_S = 1.0
 
@@ -183,15 +185,14 @@ async def _fly(node: FollowerNode, relay_holder: list[LeadRelay]) -> int:
     vehicle = node.io.vehicle
     clock = node.io.clock
     node.phase = "takeoff"
-    await request_telemetry(vehicle)
-    await vehicle.wait_ready(timeout_s=clock.to_loop_s(cfg.ready_timeout_s))
-    await vehicle.set_mode("GUIDED")
-    if cfg.takeoff:
-        await vehicle.arm()
-        await vehicle.takeoff(cfg.takeoff_alt_m)
-        await vehicle.wait_altitude(
-            cfg.takeoff_alt_m, tolerance_m=1.5, timeout_s=clock.to_loop_s(max(60.0, cfg.takeoff_alt_m * 4))
-        )
+    await take_off(
+        vehicle,
+        clock,
+        cfg.takeoff_alt_m,
+        ready_timeout_s=cfg.ready_timeout_s,
+        tolerance_m=1.5,
+        arm=cfg.takeoff,
+    )
     master_sysid = cfg.master_sysid or node.master_sysid or 1
     node.master_sysid = master_sysid
     await configure_follow(vehicle, follow_params(master_sysid, node.offset_body_m, cfg.offset_down_m))
@@ -204,27 +205,27 @@ async def _fly(node: FollowerNode, relay_holder: list[LeadRelay]) -> int:
     while True:
         tick_s = await ticker.wait()
         now_s = clock.now_s()
-        node._record_tick(ticker)
+        node.record_tick(ticker)
         fix = node.tick_fix()
         if fix is None:
             continue
         if not vehicle.armed and node.phase != "waiting":
             node.phase = "landed"
-            node._log(tick_s, now_s, fix, None, None, None, [])
+            node.log_tick(tick_s, now_s, fix, None, None, None, [])
             return 0
         if node.phase == "landing":
-            node._publish_if_due(now_s, fix)
-            node._log(tick_s, now_s, fix, None, None, None, [])
+            node.publish_if_due(now_s, fix)
+            node.log_tick(tick_s, now_s, fix, None, None, None, [])
             continue
         if node.master_flags & wire.Flags.LAND_REQUESTED and node.phase in ("following", "holding"):
             log.info("master requested landing: follower %s landing", node.sysid)
-            await node._start_landing("land")
+            await node.start_landing("land")
             continue
-        state = node.monitor.update(now_s, node._last_valid_s)
+        state = node.monitor.update(now_s, node.last_valid_s)
         estimate = None
         target = None
         if state is safety.MasterLinkState.ACTION and cfg.lost_action != "hold":
-            await node._start_landing(cfg.lost_action)
+            await node.start_landing(cfg.lost_action)
             continue
         if state is safety.MasterLinkState.FOLLOWING:
             estimate = node.estimator.estimate(now_s)
@@ -241,9 +242,9 @@ async def _fly(node: FollowerNode, relay_holder: list[LeadRelay]) -> int:
                 with contextlib.suppress(Exception):
                     vehicle.hold()
             node.phase = "holding"
-        node._update_in_slot(now_s, fix, target)
-        node._publish_if_due(now_s, fix)
-        node._log(tick_s, now_s, fix, estimate, target, None, [])
+        node.update_in_slot(now_s, fix, target)
+        node.publish_if_due(now_s, fix)
+        node.log_tick(tick_s, now_s, fix, estimate, target, None, [])
 
 
 async def _set_mode_quietly(vehicle: Any, mode: int | str) -> None:

@@ -243,6 +243,30 @@ async def request_telemetry(vehicle: Any, fast_hz: float = TELEMETRY_RATE_HZ) ->
             )
 
 
+async def take_off(
+    vehicle: Any,
+    clock: Clock,
+    altitude_m: float,
+    *,
+    ready_timeout_s: float,
+    tolerance_m: float,
+    arm: bool = True,
+) -> None:
+    """Every node's start: ask for telemetry, wait for the EKF/GPS (``ready_timeout_s`` of node time), GUIDED,
+    then (``arm``) arm, take off and climb to ``altitude_m`` within ``tolerance_m`` (at most
+    max(60 s, 4 s a metre)). ``arm=False``: the vehicle is already flying, only GUIDED is set."""
+    await request_telemetry(vehicle)
+    await vehicle.wait_ready(timeout_s=clock.to_loop_s(ready_timeout_s))
+    await vehicle.set_mode("GUIDED")
+    if not arm:
+        return
+    await vehicle.arm()
+    await vehicle.takeoff(altitude_m)
+    await vehicle.wait_altitude(
+        altitude_m, tolerance_m=tolerance_m, timeout_s=clock.to_loop_s(max(60.0, altitude_m * 4))
+    )
+
+
 def sysid_of(vehicle: Any) -> int:
     """The vehicle's MAVLink system id (known after its first heartbeat)."""
     sysid = vehicle.system_id

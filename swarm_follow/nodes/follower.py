@@ -20,15 +20,14 @@ import asyncio
 import logging
 import math
 import time
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import replace
 
 import numpy as np
 
 from swarm_follow.clock import Ticker
 from swarm_follow.core import controllers, estimation, formation_frame, formations, safety, wire
 from swarm_follow.core.geo import LocalFrame
-from swarm_follow.core.plausibility import PlausibilityGate, PlausibilityLimits
+from swarm_follow.core.plausibility import PlausibilityGate
 from swarm_follow.core.rxstats import SeqStats
 from swarm_follow.nodes.common import (
     NodeIO,
@@ -38,140 +37,13 @@ from swarm_follow.nodes.common import (
     own_fix,
     packet_from_fix,
     packet_ned_m,
-    request_telemetry,
     sysid_of,
+    take_off,
 )
+from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW, LOST_ACTIONS, FollowerConfig, FollowerStats
+from swarm_follow.nodes.follower_log import write_log_row
 
 log = logging.getLogger("swarm_follow.follower")
-
-LOST_ACTIONS = ("hold", "land", "rtl")
-ARDUPILOT_FOLLOW = "ardupilot-follow"
-"""Controller name of the baseline that hands the slot to ArduPilot's FOLLOW mode (nodes/ardupilot_follow)."""
-
-
-@dataclass(frozen=True)
-class FollowerConfig:
-    """Everything a follower needs to know to hold its slot."""
-
-    slot_index: int
-    """Slot of the formation this follower holds (0-based, never the master's slot)."""
-    n_uavs: int
-    """Size of the formation, master included."""
-    formation: str = "linear"
-    spacing_m: float = 50.0
-    formation_options: dict[str, Any] = field(default_factory=dict)
-    offset_down_m: float = 0.0
-    """Vertical offset of the slot from the master (positive = below)."""
-    controller: str = "ffpid"
-    controller_params: dict[str, Any] = field(default_factory=dict)
-    limits: controllers.CommandLimits = field(default_factory=controllers.CommandLimits)
-    estimator: str = "kalman"
-    estimator_params: dict[str, Any] = field(default_factory=dict)
-    control_rate_hz: float = 10.0
-    publish_period_s: float = 0.1
-    takeoff_alt_m: float = 20.0
-    takeoff: bool = True
-    """Arm and take off (False: the vehicle is already flying in GUIDED)."""
-    master_sysid: int | None = None
-    """Only accept this master; None locks onto the first master heard."""
-    master_timeout_s: float = 1.0
-    """No valid master packet for this long → hold position."""
-    lost_action: str = "land"
-    lost_action_after_s: float = 10.0
-    in_slot_threshold_m: float = 3.0
-    """Slot error below which the follower reports IN_SLOT (on its own belief of the master)."""
-    landing_spacing_m: float = 8.0
-    """Spacing of the landing formation (ArduSim's LAND phase uses 2.5 m; kept above the 6 m separation
-    hold distance here): on the master's LAND flag the follower flies to its slot of the same formation
-    shrunk to this spacing around the master, then lands. At or above ``spacing_m`` it lands in place."""
-    ready_timeout_s: float = 120.0
-    formation_heading: str = "master"
-    """What the formation frame follows: the master's yaw, its course (``track``) or north (``fixed``)."""
-    formation_turn_rate_deg_s: float | None = None
-    """Turn-rate limit of the formation frame: None (the default, ``auto``) derives the limit from the
-    outermost slot and the caps; ``inf`` disables the governor (the slots rotate with the master's heading at
-    once, as the thesis and ArduSim fly)."""
-    safety: safety.SafetyConfig = field(default_factory=lambda: safety.SafetyConfig())
-    """Separation, speed/acceleration caps, altitude floor and geofence."""
-    plausibility: PlausibilityLimits = field(default_factory=PlausibilityLimits)
-    """What a master packet may claim (speed, acceleration, jump, distance from home)."""
-
-    def __post_init__(self) -> None:
-        if self.n_uavs < 2:
-            raise ValueError(f"a formation needs at least 2 UAVs, got n_uavs={self.n_uavs}")
-        if not 0 <= self.slot_index < self.n_uavs:
-            raise ValueError(f"slot {self.slot_index} is outside the formation's 0..{self.n_uavs - 1}")
-        if self.lost_action not in LOST_ACTIONS:
-            raise ValueError(
-                f"lost action must be one of {', '.join(LOST_ACTIONS)}, got {self.lost_action!r}"
-            )
-        for name in (
-            "spacing_m",
-            "control_rate_hz",
-            "publish_period_s",
-            "master_timeout_s",
-            "landing_spacing_m",
-        ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if self.takeoff_alt_m <= 0:
-            raise ValueError(f"takeoff altitude must be > 0 m, got {self.takeoff_alt_m!r}")
-        formation_frame.check_frame_options(self.formation_heading, self.formation_turn_rate_deg_s)
-
-    def outer_radius_m(self) -> float:
-        """Horizontal distance of the formation's outermost slot from the master (the same for every
-        follower of the formation: the formation frame's turn limits derive from it)."""
-        formation = formations.get_formation(self.formation, **self.formation_options)
-        offsets = formation.body_offsets(self.n_uavs, self.spacing_m)
-        rel = offsets - offsets[formation.master_slot(self.n_uavs)]
-        return float(np.max(np.hypot(rel[:, 0], rel[:, 1])))
-
-    def make_formation_frame(self) -> formation_frame.FormationFrame:
-        """The formation frame this follower keeps (every follower of a swarm builds the same one)."""
-        return formation_frame.frame_for(
-            self.formation_heading,
-            self.outer_radius_m(),
-            min(self.limits.max_speed_h_m_s, self.safety.max_speed_h_m_s),
-            min(self.limits.max_accel_m_s2, self.safety.max_accel_m_s2),
-            self.formation_turn_rate_deg_s,
-        )
-
-    def offset_body_m(self) -> tuple[float, float]:
-        """This follower's (right_m, forward_m) offset from the master."""
-        formation = formations.get_formation(self.formation, **self.formation_options)
-        master = formation.master_slot(self.n_uavs)
-        if self.slot_index == master:
-            raise ValueError(f"slot {self.slot_index} is the master's slot in formation {self.formation}")
-        offsets = formation.body_offsets(self.n_uavs, self.spacing_m)
-        right_m, forward_m = offsets[self.slot_index] - offsets[master]
-        return float(right_m), float(forward_m)
-
-
-@dataclass
-class FollowerStats:
-    """Counters a follower keeps (shown in status and the summary)."""
-
-    packets_received: int = 0
-    packets_accepted: int = 0
-    packets_rejected: int = 0
-    reject_reasons: dict[str, int] = field(default_factory=dict)
-    commands_sent: int = 0
-    ticks: int = 0
-    ticks_skipped: int = 0
-    max_tick_lateness_s: float = 0.0
-    lateness_samples_s: list[float] = field(default_factory=list)
-    master_packets_lost: int = 0
-    """Master packets missing from its sequence (counted between the first and the latest accepted)."""
-    interventions: dict[str, int] = field(default_factory=dict)
-    """Safety interventions by kind (separation, altitude_floor, fence, ...; caps are not counted)."""
-    packets_implausible: int = 0
-    """Master packets the plausibility gate refused (including those refused in quarantine)."""
-    sysid_collisions: list[int] = field(default_factory=list)
-    """Sysids heard in two roles (a master and a follower, or a master with this follower's own sysid)."""
-
-    def reject(self, reason: str) -> None:
-        self.packets_rejected += 1
-        self.reject_reasons[reason] = self.reject_reasons.get(reason, 0) + 1
 
 
 class FollowerNode:
@@ -206,13 +78,13 @@ class FollowerNode:
         )
         """Rejects duplicated, replayed and out-of-order packets, per (sysid, role); with a key, any packet
         not newer than the last accepted from its sender, across restarts (:mod:`swarm_follow.freshness`)."""
-        self._last_valid_s: float | None = None
+        self.last_valid_s: float | None = None
         self.plausibility = PlausibilityGate(config.plausibility)
         """Refuses master packets no copter could send (jumps, speeds, far from home); holds on repeats."""
         self._quarantines_logged = 0
         self._in_slot_since_s: float | None = None
         self._seq = 0
-        self._peers: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
+        self.peers: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
         """Other followers as last heard: receive time, position, velocity."""
         self.monitor = safety.LostMasterMonitor(
             master_timeout_s=config.master_timeout_s,
@@ -247,7 +119,7 @@ class FollowerNode:
                 self._note_sender(packet, verdict)
                 if verdict.accepted:
                     vel = np.array([packet.vel_n_m_s, packet.vel_e_m_s, packet.vel_d_m_s])
-                    self._peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
+                    self.peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
             return
         if packet.sysid == self.sysid:  # a master with this follower's own sysid: a collision
             first = self.sysid not in self.packet_filter.collisions
@@ -274,7 +146,7 @@ class FollowerNode:
         if self.frame is None:
             self.frame = LocalFrame(packet.lat_deg, packet.lon_deg, 0.0)
         self.master_flags = packet.flags
-        self._last_valid_s = now_s
+        self.last_valid_s = now_s
         self.stats.packets_accepted += 1
         self.master_rx.add(packet.seq, now_s)
         if self._first_master_seq is None:
@@ -384,58 +256,53 @@ class FollowerNode:
         vehicle = self.io.vehicle
         clock = self.io.clock
         self.phase = "takeoff"
-        await request_telemetry(vehicle)
-        await vehicle.wait_ready(timeout_s=clock.to_loop_s(cfg.ready_timeout_s))
-        if cfg.takeoff:
-            await vehicle.set_mode("GUIDED")
-            await vehicle.arm()
-            await vehicle.takeoff(cfg.takeoff_alt_m)
-            await vehicle.wait_altitude(
-                cfg.takeoff_alt_m,
-                tolerance_m=1.5,
-                timeout_s=clock.to_loop_s(max(60.0, cfg.takeoff_alt_m * 4)),
-            )
-        else:
-            await vehicle.set_mode("GUIDED")
+        await take_off(
+            vehicle,
+            clock,
+            cfg.takeoff_alt_m,
+            ready_timeout_s=cfg.ready_timeout_s,
+            tolerance_m=1.5,
+            arm=cfg.takeoff,
+        )
         log.info("follower %s airborne, slot %d offset %s", self.sysid, cfg.slot_index, self.offset_body_m)
         self.phase = "waiting"
         ticker = Ticker(clock, 1.0 / cfg.control_rate_hz)
         while True:
             tick_s = await ticker.wait()
             now_s = clock.now_s()
-            self._record_tick(ticker)
+            self.record_tick(ticker)
             fix = self.tick_fix()
             if fix is None:
                 continue
             if not vehicle.armed and self.phase != "waiting":
                 self.phase = "landed"
                 log.info("follower %s disarmed", self.sysid)
-                self._log(tick_s, now_s, fix, None, None, None, [])
+                self.log_tick(tick_s, now_s, fix, None, None, None, [])
                 return 0
             if self.phase == "fence_breach" and self._breach_s is not None and now_s - self._breach_s >= 2.0:
-                await self._start_landing("rtl")
+                await self.start_landing("rtl")
             if self.phase in ("landing", "fence_breach"):
-                self._publish_if_due(now_s, fix)
-                self._log(tick_s, now_s, fix, None, None, None, [])
+                self.publish_if_due(now_s, fix)
+                self.log_tick(tick_s, now_s, fix, None, None, None, [])
                 continue
             if self.master_flags & wire.Flags.LAND_REQUESTED and self.phase in ("following", "holding"):
                 self._landing_slot_ned_m = self._landing_slot(fix)
                 if self._landing_slot_ned_m is None:
                     log.info("master requested landing: follower %s landing in place", self.sysid)
-                    await self._start_landing("land")
+                    await self.start_landing("land")
                     continue
                 log.info("master requested landing: follower %s flying to its landing slot", self.sysid)
                 self.phase = "to_landing_slot"
                 self._landing_started_s = now_s
             if self.phase == "to_landing_slot":
                 approach, approach_interventions = await self._approach_landing_slot(now_s, fix)
-                self._publish_if_due(now_s, fix)
-                self._log(tick_s, now_s, fix, None, None, approach, approach_interventions)
+                self.publish_if_due(now_s, fix)
+                self.log_tick(tick_s, now_s, fix, None, None, approach, approach_interventions)
                 continue
             estimate, target, command, interventions = await self._control(now_s, fix)
-            self._update_in_slot(now_s, fix, target)
-            self._publish_if_due(now_s, fix)
-            self._log(tick_s, now_s, fix, estimate, target, command, interventions)
+            self.update_in_slot(now_s, fix, target)
+            self.publish_if_due(now_s, fix)
+            self.log_tick(tick_s, now_s, fix, estimate, target, command, interventions)
 
     def tick_fix(self) -> OwnFix | None:
         """The own fix for this tick in the node's frame (fixed at the first fix or master packet)."""
@@ -456,7 +323,7 @@ class FollowerNode:
     ]:
         """One control tick: lost-master state, law, safety; sends the command it returns."""
         cfg = self.config
-        state = self.monitor.update(now_s, self._last_valid_s)
+        state = self.monitor.update(now_s, self.last_valid_s)
         transition = self.monitor.last_transition
         if transition is not None:
             log.log(
@@ -471,7 +338,7 @@ class FollowerNode:
                 self.controller.reset()
         estimate = self.estimator.estimate(now_s) if state is safety.MasterLinkState.FOLLOWING else None
         if state is safety.MasterLinkState.ACTION and cfg.lost_action != "hold":
-            await self._start_landing(cfg.lost_action)
+            await self.start_landing(cfg.lost_action)
             return None, None, None, []
         if self.phase == "waiting" and state is not safety.MasterLinkState.FOLLOWING:
             return None, None, None, []  # hovering after take-off until the master is first heard
@@ -502,17 +369,7 @@ class FollowerNode:
                 kind="velocity", vel_ned_m_s=np.zeros(3), pos_ned_m=None, yaw_rad=fix.heading_rad
             )
         feed_forward_acc = command.acc_ned_m_s2
-        command, interventions = safety.apply_safety_command(
-            command,
-            own.pos_ned_m,
-            own.vel_ned_m_s,
-            self._last_cmd_vel if self._last_cmd_vel is not None else own.vel_ned_m_s,
-            self._peer_list(now_s),
-            0.0 if self._last_cmd_s is None else now_s - self._last_cmd_s,
-            cfg.safety,
-            own_sysid=self.sysid,
-            home_ned_m=self._home_ned_m(),
-        )
+        command, interventions = self._through_safety(command, own.pos_ned_m, own.vel_ned_m_s, now_s)
         for item in interventions:
             if item.kind not in ("speed_cap", "accel_cap"):
                 self.stats.interventions[item.kind] = self.stats.interventions.get(item.kind, 0) + 1
@@ -556,28 +413,35 @@ class FollowerNode:
         distance_m = float(np.linalg.norm(error))
         timed_out = self._landing_started_s is not None and now_s - self._landing_started_s > 60.0
         if distance_m < 1.5 or timed_out:
-            await self._start_landing("land")  # LAND mode flies from here: no more commands
+            await self.start_landing("land")  # LAND mode flies from here: no more commands
             return None, []
         speed_m_s = min(5.0, 0.5 * distance_m)
         command = controllers.Command("velocity", error / distance_m * speed_m_s, None, fix.heading_rad)
-        command, interventions = safety.apply_safety_command(
+        command, interventions = self._through_safety(command, fix.pos_ned_m, fix.vel_ned_m_s, now_s)
+        self._last_cmd_vel, self._last_cmd_s = command.vel_ned_m_s, now_s
+        await self._send(command)
+        return command, interventions
+
+    def _through_safety(
+        self, command: controllers.Command, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, now_s: float
+    ) -> tuple[controllers.Command, list[safety.Intervention]]:
+        """``command`` through the safety layer (separation from everyone heard, caps against the last
+        command sent, floor, fence about home)."""
+        return safety.apply_safety_command(
             command,
-            fix.pos_ned_m,
-            fix.vel_ned_m_s,
-            self._last_cmd_vel if self._last_cmd_vel is not None else fix.vel_ned_m_s,
+            pos_ned_m,
+            vel_ned_m_s,
+            self._last_cmd_vel if self._last_cmd_vel is not None else vel_ned_m_s,
             self._peer_list(now_s),
             0.0 if self._last_cmd_s is None else now_s - self._last_cmd_s,
             self.config.safety,
             own_sysid=self.sysid,
             home_ned_m=self._home_ned_m(),
         )
-        self._last_cmd_vel, self._last_cmd_s = command.vel_ned_m_s, now_s
-        await self._send(command)
-        return command, interventions
 
     def _peer_list(self, now_s: float) -> list[safety.Peer]:
         """Every other copter heard (the master included, from its latest packet, with its real age)."""
-        heard = dict(self._peers)
+        heard = dict(self.peers)
         if self._master_heard is not None and self.master_sysid is not None:
             heard[self.master_sysid] = self._master_heard
         return [
@@ -592,12 +456,12 @@ class FollowerNode:
         north_m, east_m, _ = self.frame.to_ned(home.lat_deg, home.lon_deg, self.frame.ref_alt_m)
         return np.array([north_m, east_m, 0.0])
 
-    def _publish_if_due(self, now_s: float, fix: OwnFix) -> None:
+    def publish_if_due(self, now_s: float, fix: OwnFix) -> None:
         if now_s >= self._next_publish_s:
             self._next_publish_s = now_s + self.config.publish_period_s
             self._publish(fix)
 
-    async def _start_landing(self, action: str) -> None:
+    async def start_landing(self, action: str) -> None:
         """LAND in place, or RTL; the loop then logs until the copter disarms on the ground."""
         self.phase = "landing"
         log.info("follower %s: %s", self.sysid, "returning to launch" if action == "rtl" else "landing")
@@ -626,14 +490,14 @@ class FollowerNode:
             )
         self.stats.commands_sent += 1
 
-    def _record_tick(self, ticker: Ticker) -> None:
+    def record_tick(self, ticker: Ticker) -> None:
         self.stats.ticks = ticker.ticks
         self.stats.ticks_skipped = ticker.skipped
         self.stats.max_tick_lateness_s = max(self.stats.max_tick_lateness_s, ticker.lateness_s)
         if len(self.stats.lateness_samples_s) < 100_000:
             self.stats.lateness_samples_s.append(ticker.lateness_s)
 
-    def _update_in_slot(self, now_s: float, fix: OwnFix, target: controllers.SlotTarget | None) -> None:
+    def update_in_slot(self, now_s: float, fix: OwnFix, target: controllers.SlotTarget | None) -> None:
         if target is None or self.phase != "following":
             self._in_slot_since_s = None
             return
@@ -674,7 +538,7 @@ class FollowerNode:
         )
         self.io.publisher.publish(wire.encode(packet, self.io.key))
 
-    def _log(
+    def log_tick(
         self,
         tick_s: float,
         now_s: float,
@@ -684,72 +548,8 @@ class FollowerNode:
         command: controllers.Command | None,
         interventions: list[safety.Intervention],
     ) -> None:
-        sink = self.io.log
-        if sink is None:
-            return
-        nan3 = (math.nan, math.nan, math.nan)
-        slot = target.pos_ned_m if target is not None else nan3
-        slot_vel = target.vel_ned_m_s if target is not None else nan3
-        master = estimate.pos_ned_m if estimate is not None else nan3
-        master_vel = estimate.vel_ned_m_s if estimate is not None else nan3
-        cmd = command.vel_ned_m_s if command is not None and command.kind == "velocity" else nan3
-        belief_error_m = (
-            float(np.linalg.norm(fix.pos_ned_m - target.pos_ned_m)) if target is not None else math.nan
-        )
-        kinds = sorted({i.kind for i in interventions if i.kind not in ("speed_cap", "accel_cap")})
-        # The frame heading at the fix's time (the slot is computed for the tick's time ``now_s``).
-        frame_at_fix_rad = (
-            target.yaw_rad - target.yaw_rate_rad_s * (now_s - fix.time_s) if target is not None else math.nan
-        )
-        others = [pos for _, pos, _ in self._peers.values()]
-        if estimate is not None:
-            others.append(estimate.pos_ned_m)
-        nearest_m = min((float(np.linalg.norm(p - fix.pos_ned_m)) for p in others), default=math.nan)
-        sink.row(
-            t_s=fix.time_s,
-            tick_s=tick_s,
-            tick_lateness_s=now_s - tick_s,
-            time_boot_ms=fix.time_boot_ms,
-            phase=self.phase,
-            **fix.columns(),
-            yaw_rad=fix.heading_rad,
-            slot_index=self.config.slot_index,
-            offset_right_m=self.offset_body_m[0],
-            offset_forward_m=self.offset_body_m[1],
-            offset_down_m=self.config.offset_down_m,
-            master_north_m=master[0],
-            master_east_m=master[1],
-            master_down_m=master[2],
-            master_vel_n_m_s=master_vel[0],
-            master_vel_e_m_s=master_vel[1],
-            master_vel_d_m_s=master_vel[2],
-            master_heading_rad=estimate.heading_rad if estimate is not None else math.nan,
-            master_heading_rate_rad_s=estimate.heading_rate_rad_s if estimate is not None else math.nan,
-            frame_heading_rad=frame_at_fix_rad,
-            frame_heading_rate_rad_s=target.yaw_rate_rad_s if target is not None else math.nan,
-            slot_north_m=slot[0],
-            slot_east_m=slot[1],
-            slot_down_m=slot[2],
-            slot_vel_n_m_s=slot_vel[0],
-            slot_vel_e_m_s=slot_vel[1],
-            slot_vel_d_m_s=slot_vel[2],
-            belief_error_m=belief_error_m,
-            cmd_vel_n_m_s=cmd[0],
-            cmd_vel_e_m_s=cmd[1],
-            cmd_vel_d_m_s=cmd[2],
-            cmd_yaw_rad=command.yaw_rad if command is not None else math.nan,
-            cmd_limited=1 if interventions else 0,
-            safety_state="+".join(kinds) if kinds else self.monitor.state.value,
-            master_age_s=estimate.age_s if estimate is not None else math.nan,
-            master_seq=self.packet_filter.last_seq(self.master_sysid) if self.master_sysid else math.nan,
-            packets_received=self.stats.packets_accepted,
-            packets_rejected=self.stats.packets_rejected,
-            packets_lost=self.stats.master_packets_lost,
-            packets_implausible=self.stats.packets_implausible,
-            sysid_collisions=len(self.stats.sysid_collisions),
-            commands_sent=self.stats.commands_sent,
-            nearest_vehicle_m=nearest_m,
-        )
+        """One row of the follower log (nothing without a log): :func:`swarm_follow.nodes.follower_log.write_log_row`."""
+        write_log_row(self, tick_s, now_s, fix, estimate, target, command, interventions)
 
 
-__all__ = ["LOST_ACTIONS", "FollowerConfig", "FollowerNode", "FollowerStats"]
+__all__ = ["ARDUPILOT_FOLLOW", "LOST_ACTIONS", "FollowerConfig", "FollowerNode", "FollowerStats"]

@@ -39,6 +39,7 @@ from swarm_follow.nodes.common import (
     packet_from_fix,
     request_telemetry,
     sysid_of,
+    take_off,
 )
 
 log = logging.getLogger("swarm_follow.master")
@@ -228,13 +229,8 @@ class MasterNode:
         vehicle = self.io.vehicle
         clock = self.io.clock
         self.phase = "takeoff"
-        await request_telemetry(vehicle)
-        await vehicle.wait_ready(timeout_s=clock.to_loop_s(cfg.ready_timeout_s))
-        await vehicle.set_mode("GUIDED")
-        await vehicle.arm()
-        await vehicle.takeoff(cfg.takeoff_alt_m)
-        await vehicle.wait_altitude(
-            cfg.takeoff_alt_m, tolerance_m=1.0, timeout_s=clock.to_loop_s(max(60.0, cfg.takeoff_alt_m * 4))
+        await take_off(
+            vehicle, clock, cfg.takeoff_alt_m, ready_timeout_s=cfg.ready_timeout_s, tolerance_m=1.0
         )
         self.phase = "formation"
         deadline_s = clock.now_s() + cfg.formation_timeout_s

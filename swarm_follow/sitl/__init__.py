@@ -17,44 +17,8 @@ offsets: what the autotest flies with) when an ArduPilot tree is found, followed
 :func:`run_sitl` is the ``swarm-follow sitl`` command.
 """
 
+from swarm_follow.sitl import launcher as _launcher
 from swarm_follow.sitl.command import run_sitl
-from swarm_follow.sitl.launcher import (
-    ENV_ARDUPILOT_HOME,
-    ENV_BINARY,
-    INSTALL_HINT,
-    PROJECT_SITL_DIR,
-    SitlConfigError,
-    SitlError,
-    SitlInstance,
-    SitlNotFound,
-    SitlSwarm,
-    SitlSwarmConfig,
-    find_ardupilot_root,
-    find_copter_defaults,
-    find_sitl_binary,
-    ground_homes,
-    load_locations,
-    parse_param_file,
-    project_param_files,
-)
+from swarm_follow.sitl.launcher import *  # noqa: F403  (its __all__: the names listed once, there)
 
-__all__ = [
-    "ENV_ARDUPILOT_HOME",
-    "ENV_BINARY",
-    "INSTALL_HINT",
-    "PROJECT_SITL_DIR",
-    "SitlConfigError",
-    "SitlError",
-    "SitlInstance",
-    "SitlNotFound",
-    "SitlSwarm",
-    "SitlSwarmConfig",
-    "find_ardupilot_root",
-    "find_copter_defaults",
-    "find_sitl_binary",
-    "ground_homes",
-    "load_locations",
-    "parse_param_file",
-    "project_param_files",
-    "run_sitl",
-]
+__all__ = [*_launcher.__all__, "run_sitl"]

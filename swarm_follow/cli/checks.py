@@ -1,0 +1,190 @@
+"""The command line's input checks: every bad input ends in :class:`CliError` (one line ``swarm-follow:
+error: ...`` on stderr, exit code 2, nothing started), and the parsers of the options that are not plain
+numbers (``NAME=VALUE`` parameters, the formation turn rate, key files, the replay-state folder)."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn
+
+if TYPE_CHECKING:
+    from swarm_follow.core.safety import SafetyConfig
+
+EXIT_USAGE = 2
+MAX_CONTROL_RATE_HZ = 100.0
+"""Fastest follower control loop: ArduCopter's guided setpoints are consumed at its 400 Hz loop, but a
+companion computer's link carries far less."""
+
+KEY_FILE_ENV = "SWARM_FOLLOW_KEY_FILE"
+"""Environment variable naming the pre-shared key file when ``--key-file`` is not given."""
+
+
+class CliError(Exception):
+    """A bad input: reported as one line, exit code 2."""
+
+
+def fail(message: str) -> NoReturn:
+    raise CliError(message)
+
+
+def parse_turn_rate(text: str) -> float | None:
+    """``--formation-turn-rate``: ``auto`` (None: derived), ``inf`` or a number of deg/s (its range is
+    checked once, by the configs: ``formation_frame.check_frame_options``)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        fail(f"--formation-turn-rate must be auto, inf or a number of deg/s, got {text!r}")
+
+
+def check_positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        fail(f"{name} must be a positive number, got {value}")
+
+
+def build_safety_config(
+    min_separation: float,
+    altitude_floor: float,
+    fence_radius: float | None,
+    fence_max_alt: float | None,
+    max_speed: float,
+) -> SafetyConfig:
+    from swarm_follow.core.safety import SafetyConfig
+
+    try:
+        return SafetyConfig(
+            min_separation_m=min_separation,
+            altitude_floor_m=altitude_floor,
+            fence_radius_m=fence_radius,
+            fence_max_alt_m=fence_max_alt,
+            max_speed_h_m_s=max_speed,
+        )
+    except ValueError as exc:
+        fail(str(exc))
+
+
+def resolve_master_timeout(master_timeout: float | None, period: float, speedup: float = 1.0) -> float:
+    from swarm_follow.runner.settings import check_timing, master_timeout_default_s
+
+    try:
+        check_timing(period, master_timeout, speedup)
+    except ValueError as exc:
+        fail(str(exc))
+    return master_timeout_default_s(period, speedup) if master_timeout is None else master_timeout
+
+
+def load_law_params(controller: str, params_file: Path | None, pairs: list[str] | None) -> dict[str, float]:
+    """``--controller-params FILE`` then ``--controller-param NAME=VALUE`` (which wins)."""
+    out: dict[str, float] = {}
+    if params_file is not None:
+        from swarm_follow.core.lawparams import LawParamsError, load_controller_params
+
+        try:
+            out = load_controller_params(params_file, controller)
+        except LawParamsError as exc:
+            fail(f"--controller-params: {exc}")
+    return {**out, **parse_params("--controller-param", pairs)}
+
+
+def parse_params(option: str, pairs: list[str] | None) -> dict[str, float]:
+    """``NAME=VALUE`` options as a dict of numbers."""
+    out: dict[str, float] = {}
+    for pair in pairs or []:
+        name, sep, value = pair.partition("=")
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not sep or not name.strip() or not math.isfinite(number):
+            fail(f"{option} takes NAME=NUMBER, got {pair!r}")
+        out[name.strip()] = number
+    return out
+
+
+def key_file_path(key_file: Path | None) -> Path | None:
+    if key_file is None and os.environ.get(KEY_FILE_ENV):
+        return Path(os.environ[KEY_FILE_ENV])
+    return key_file
+
+
+def load_key(key_file: Path | None) -> bytes | None:
+    key_file = key_file_path(key_file)
+    if key_file is None:
+        return None
+    from swarm_follow.core import wire
+
+    try:
+        return wire.load_key(key_file)
+    except (OSError, ValueError) as exc:
+        fail(f"key file {key_file}: {exc}")
+
+
+def key_notice(key: bytes | None, broadcast: str, insecure: bool, command: str) -> str | None:
+    """Unauthenticated broadcasts are for simulations on loopback; anywhere else they need ``--insecure``.
+    Returns the line to print once everything else is checked (None with a key)."""
+    if key is not None:
+        return None
+    from swarm_follow import transport
+
+    address = transport.parse_endpoint(broadcast)[0]
+    if address.startswith("127."):
+        return (f"swarm-follow {command}: state broadcasts unauthenticated (simulation on loopback {broadcast}; "
+                "give --key-file to sign them)")  # fmt: skip
+    if insecure:
+        return (f"swarm-follow {command}: WARNING: unauthenticated broadcasts on {broadcast} (--insecure): "
+                "anyone on that network can steer the swarm")  # fmt: skip
+    else:
+        fail(f"no key: state broadcasts on {broadcast} would be unauthenticated and anyone on that network could "
+             "steer the swarm; give --key-file (or $SWARM_FOLLOW_KEY_FILE), or --insecure")  # fmt: skip
+
+
+def replay_state_dir(key_file: Path | None, state_dir: Path | None, key: bytes | None) -> Path | None:
+    """The replay-protection state folder of a keyed node (checked writable now, before anything starts)."""
+    if key is None:
+        return None
+    from swarm_follow.freshness import FreshnessError, check_state_dir
+
+    key_path = key_file_path(key_file)
+    folder = state_dir if state_dir is not None else Path(f"{key_path}.state")
+    try:
+        check_state_dir(folder)
+    except FreshnessError as exc:
+        fail(f"{exc} (--state-dir)")
+    return folder
+
+
+def check_log_dir(log_dir: Path | None) -> None:
+    """The log folder must be writable before anything flies."""
+    if log_dir is None:
+        return
+    from swarm_follow.runlog import check_writable_dir
+
+    try:
+        check_writable_dir(log_dir)
+    except OSError as exc:
+        fail(f"--log-dir: {exc}")
+
+
+def check_connection(connect: str) -> None:
+    from swarm_follow.mavlink.connstr import ConnectionStringError, parse_connection
+
+    try:
+        parse_connection(connect)
+    except ConnectionStringError as exc:
+        fail(str(exc))
+
+
+def check_laws(controller: str, estimator: str, formation: str) -> None:
+    from swarm_follow.core import controllers, estimation, formations
+    from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
+
+    names = [*controllers.controller_names(), ARDUPILOT_FOLLOW]
+    if controller not in names:
+        fail(f"unknown controller {controller!r}; choose one of: {', '.join(names)}")
+    if estimator not in estimation.estimator_names():
+        fail(f"unknown estimator {estimator!r}; choose one of: {', '.join(estimation.estimator_names())}")
+    if formation not in formations.formation_names():
+        fail(f"unknown formation {formation!r}; choose one of: {', '.join(formations.formation_names())}")
