@@ -40,9 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow.clock import Ticker
 from swarm_follow.core import controllers, safety, wire
-from swarm_follow.nodes.common import brake_safely, take_off
+from swarm_follow.nodes.common import OwnFix, brake_safely, take_off
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
 if TYPE_CHECKING:
@@ -200,51 +199,49 @@ async def _fly(node: FollowerNode, relay_holder: list[LeadRelay]) -> int:
     relay_holder.append(LeadRelay(vehicle.link.stream, master_sysid, home.alt_amsl_m if home else 0.0))
     log.info("follower %s: FOLLOW for sysid %d, slot %s", node.sysid, master_sysid, node.offset_body_m)
     node.phase = "waiting"
-    ticker = Ticker(clock, 1.0 / cfg.control_rate_hz)
     next_mode_try_s = -math.inf
-    while True:
-        tick_s = await ticker.wait()
-        now_s = clock.now_s()
-        node.record_tick(ticker)
-        fix = node.tick_fix()
-        if fix is None:
-            continue
-        if not vehicle.armed and node.phase != "waiting":
-            node.phase = "landed"
-            node.log_tick(tick_s, now_s, fix, None, None, None, [])
-            return 0
-        if node.phase == "landing":
-            node.publish_if_due(now_s, fix)
-            node.log_tick(tick_s, now_s, fix, None, None, None, [])
-            continue
-        if node.master_flags & wire.Flags.LAND_REQUESTED and node.phase in ("following", "holding"):
-            log.info("master requested landing: follower %s landing", node.sysid)
-            await node.start_landing("land")
-            continue
-        state = node.monitor.update(now_s, node.last_valid_s)
-        estimate = None
-        target = None
-        if state is safety.MasterLinkState.ACTION and cfg.lost_action != "hold":
-            await node.start_landing(cfg.lost_action)
-            continue
-        if state is safety.MasterLinkState.FOLLOWING:
-            estimate = node.estimator.estimate(now_s)
-            if estimate is not None:
-                target = controllers.slot_target(estimate, node.offset_body_m, cfg.offset_down_m)
-                if vehicle.mode_number != FOLLOW_MODE and now_s >= next_mode_try_s:
-                    next_mode_try_s = now_s + 2.0  # a refusal is retried, not every tick
-                    await _set_mode_quietly(vehicle, FOLLOW_MODE)
-                node.phase = "following"
-        elif node.phase != "waiting":
-            if node.phase != "holding":
-                log.warning("follower %s: master silent, holding in GUIDED", node.sysid)
-                await _set_mode_quietly(vehicle, "GUIDED")
-                with contextlib.suppress(Exception):
-                    vehicle.hold()
-            node.phase = "holding"
-        node.update_in_slot(now_s, fix, target)
-        node.publish_if_due(now_s, fix)
-        node.log_tick(tick_s, now_s, fix, estimate, target, None, [])
+    async with contextlib.aclosing(node.flying_ticks()) as ticks:
+        async for tick_s, now_s, fix in ticks:
+            next_mode_try_s = await _tick(node, tick_s, now_s, fix, next_mode_try_s)
+    return 0
+
+
+async def _tick(
+    node: FollowerNode, tick_s: float, now_s: float, fix: OwnFix, next_mode_try_s: float
+) -> float:
+    """One tick of the baseline: FOLLOW while the master is heard, GUIDED hold while it is not, the lost
+    action or the master's landing request; returns when a refused FOLLOW is tried next."""
+    cfg = node.config
+    vehicle = node.io.vehicle
+    if node.master_flags & wire.Flags.LAND_REQUESTED and node.phase in ("following", "holding"):
+        log.info("master requested landing: follower %s landing", node.sysid)
+        await node.start_landing("land")
+        return next_mode_try_s
+    state = node.monitor.update(now_s, node.last_valid_s)
+    estimate = None
+    target = None
+    if state is safety.MasterLinkState.ACTION and cfg.lost_action != "hold":
+        await node.start_landing(cfg.lost_action)
+        return next_mode_try_s
+    if state is safety.MasterLinkState.FOLLOWING:
+        estimate = node.estimator.estimate(now_s)
+        if estimate is not None:
+            target = controllers.slot_target(estimate, node.offset_body_m, cfg.offset_down_m)
+            if vehicle.mode_number != FOLLOW_MODE and now_s >= next_mode_try_s:
+                next_mode_try_s = now_s + 2.0  # a refusal is retried, not every tick
+                await _set_mode_quietly(vehicle, FOLLOW_MODE)
+            node.phase = "following"
+    elif node.phase != "waiting":
+        if node.phase != "holding":
+            log.warning("follower %s: master silent, holding in GUIDED", node.sysid)
+            await _set_mode_quietly(vehicle, "GUIDED")
+            with contextlib.suppress(Exception):
+                vehicle.hold()
+        node.phase = "holding"
+    node.update_in_slot(now_s, fix, target)
+    node.publish_if_due(now_s, fix)
+    node.log_tick(tick_s, now_s, fix, estimate, target, None, [])
+    return next_mode_try_s
 
 
 async def _set_mode_quietly(vehicle: Any, mode: int | str) -> None:

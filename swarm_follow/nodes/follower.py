@@ -17,9 +17,11 @@ leaves the vehicle braking, never flying a stale velocity.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
+from collections.abc import AsyncGenerator
 from dataclasses import replace
 
 import numpy as np
@@ -266,7 +268,19 @@ class FollowerNode:
         )
         log.info("follower %s airborne, slot %d offset %s", self.sysid, cfg.slot_index, self.offset_body_m)
         self.phase = "waiting"
-        ticker = Ticker(clock, 1.0 / cfg.control_rate_hz)
+        async with contextlib.aclosing(self.flying_ticks()) as ticks:
+            async for tick_s, now_s, fix in ticks:
+                await self._tick(tick_s, now_s, fix)
+        log.info("follower %s disarmed", self.sysid)
+        return 0
+
+    async def flying_ticks(self) -> AsyncGenerator[tuple[float, float, OwnFix], None]:
+        """The control ticks after take-off (``control_rate_hz``) as ``(tick_s, now_s, fix)``, for the
+        follower's law and the FOLLOW baseline alike; ticks without an own fix are skipped. While landing
+        (or braking after a fence breach, then RTL 2 s later) a tick only publishes and logs and is not
+        yielded. Ends once the copter has disarmed (phase ``landed``, its last row logged)."""
+        clock = self.io.clock
+        ticker = Ticker(clock, 1.0 / self.config.control_rate_hz)
         while True:
             tick_s = await ticker.wait()
             now_s = clock.now_s()
@@ -274,35 +288,38 @@ class FollowerNode:
             fix = self.tick_fix()
             if fix is None:
                 continue
-            if not vehicle.armed and self.phase != "waiting":
+            if not self.io.vehicle.armed and self.phase != "waiting":
                 self.phase = "landed"
-                log.info("follower %s disarmed", self.sysid)
                 self.log_tick(tick_s, now_s, fix, None, None, None, [])
-                return 0
+                return
             if self.phase == "fence_breach" and self._breach_s is not None and now_s - self._breach_s >= 2.0:
                 await self.start_landing("rtl")
             if self.phase in ("landing", "fence_breach"):
                 self.publish_if_due(now_s, fix)
                 self.log_tick(tick_s, now_s, fix, None, None, None, [])
                 continue
-            if self.master_flags & wire.Flags.LAND_REQUESTED and self.phase in ("following", "holding"):
-                self._landing_slot_ned_m = self._landing_slot(fix)
-                if self._landing_slot_ned_m is None:
-                    log.info("master requested landing: follower %s landing in place", self.sysid)
-                    await self.start_landing("land")
-                    continue
-                log.info("master requested landing: follower %s flying to its landing slot", self.sysid)
-                self.phase = "to_landing_slot"
-                self._landing_started_s = now_s
-            if self.phase == "to_landing_slot":
-                approach, approach_interventions = await self._approach_landing_slot(now_s, fix)
-                self.publish_if_due(now_s, fix)
-                self.log_tick(tick_s, now_s, fix, None, None, approach, approach_interventions)
-                continue
-            estimate, target, command, interventions = await self._control(now_s, fix)
-            self.update_in_slot(now_s, fix, target)
+            yield tick_s, now_s, fix
+
+    async def _tick(self, tick_s: float, now_s: float, fix: OwnFix) -> None:
+        """One tick of the follower's own law: the master's landing request, the landing slot, or the law."""
+        if self.master_flags & wire.Flags.LAND_REQUESTED and self.phase in ("following", "holding"):
+            self._landing_slot_ned_m = self._landing_slot(fix)
+            if self._landing_slot_ned_m is None:
+                log.info("master requested landing: follower %s landing in place", self.sysid)
+                await self.start_landing("land")
+                return
+            log.info("master requested landing: follower %s flying to its landing slot", self.sysid)
+            self.phase = "to_landing_slot"
+            self._landing_started_s = now_s
+        if self.phase == "to_landing_slot":
+            approach, approach_interventions = await self._approach_landing_slot(now_s, fix)
             self.publish_if_due(now_s, fix)
-            self.log_tick(tick_s, now_s, fix, estimate, target, command, interventions)
+            self.log_tick(tick_s, now_s, fix, None, None, approach, approach_interventions)
+            return
+        estimate, target, command, interventions = await self._control(now_s, fix)
+        self.update_in_slot(now_s, fix, target)
+        self.publish_if_due(now_s, fix)
+        self.log_tick(tick_s, now_s, fix, estimate, target, command, interventions)
 
     def tick_fix(self) -> OwnFix | None:
         """The own fix for this tick in the node's frame (fixed at the first fix or master packet)."""
@@ -538,18 +555,8 @@ class FollowerNode:
         )
         self.io.publisher.publish(wire.encode(packet, self.io.key))
 
-    def log_tick(
-        self,
-        tick_s: float,
-        now_s: float,
-        fix: OwnFix,
-        estimate: estimation.MasterEstimate | None,
-        target: controllers.SlotTarget | None,
-        command: controllers.Command | None,
-        interventions: list[safety.Intervention],
-    ) -> None:
-        """One row of the follower log (nothing without a log): :func:`swarm_follow.nodes.follower_log.write_log_row`."""
-        write_log_row(self, tick_s, now_s, fix, estimate, target, command, interventions)
+    log_tick = write_log_row
+    """One row of the follower log per tick (nothing without a log): :func:`swarm_follow.nodes.follower_log.write_log_row`."""
 
 
 __all__ = ["ARDUPILOT_FOLLOW", "LOST_ACTIONS", "FollowerConfig", "FollowerNode", "FollowerStats"]
