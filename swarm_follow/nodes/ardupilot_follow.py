@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.core import controllers, safety, wire
-from swarm_follow.nodes.common import OwnFix, brake_safely, take_off
+from swarm_follow.nodes.common import OwnFix, brake_safely
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
 if TYPE_CHECKING:
@@ -182,16 +182,7 @@ async def _receive_and_relay(node: FollowerNode, relay_holder: list[LeadRelay]) 
 async def _fly(node: FollowerNode, relay_holder: list[LeadRelay]) -> int:
     cfg = node.config
     vehicle = node.io.vehicle
-    clock = node.io.clock
-    node.phase = "takeoff"
-    await take_off(
-        vehicle,
-        clock,
-        cfg.takeoff_alt_m,
-        ready_timeout_s=cfg.ready_timeout_s,
-        tolerance_m=1.5,
-        arm=cfg.takeoff,
-    )
+    await node.start_flight()
     master_sysid = cfg.master_sysid or node.master_sysid or 1
     node.master_sysid = master_sysid
     await configure_follow(vehicle, follow_params(master_sysid, node.offset_body_m, cfg.offset_down_m))

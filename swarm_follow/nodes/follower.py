@@ -255,17 +255,7 @@ class FollowerNode:
 
     async def _fly(self) -> int:
         cfg = self.config
-        vehicle = self.io.vehicle
-        clock = self.io.clock
-        self.phase = "takeoff"
-        await take_off(
-            vehicle,
-            clock,
-            cfg.takeoff_alt_m,
-            ready_timeout_s=cfg.ready_timeout_s,
-            tolerance_m=1.5,
-            arm=cfg.takeoff,
-        )
+        await self.start_flight()
         log.info("follower %s airborne, slot %d offset %s", self.sysid, cfg.slot_index, self.offset_body_m)
         self.phase = "waiting"
         async with contextlib.aclosing(self.flying_ticks()) as ticks:
@@ -273,6 +263,19 @@ class FollowerNode:
                 await self._tick(tick_s, now_s, fix)
         log.info("follower %s disarmed", self.sysid)
         return 0
+
+    async def start_flight(self) -> None:
+        """Phase ``takeoff``: take off to the configured altitude (or, ``takeoff=False``, only GUIDED)."""
+        cfg = self.config
+        self.phase = "takeoff"
+        await take_off(
+            self.io.vehicle,
+            self.io.clock,
+            cfg.takeoff_alt_m,
+            ready_timeout_s=cfg.ready_timeout_s,
+            tolerance_m=1.5,
+            arm=cfg.takeoff,
+        )
 
     async def flying_ticks(self) -> AsyncGenerator[tuple[float, float, OwnFix], None]:
         """The control ticks after take-off (``control_rate_hz``) as ``(tick_s, now_s, fix)``, for the
