@@ -14,6 +14,7 @@ from typing import Any
 
 from swarm_follow import missions, runner
 from swarm_follow.core import controllers, estimation
+from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
 THESIS_LAWS: tuple[str, ...] = ("followme", "predict", "velocity", "pid")
 THESIS_ESTIMATORS: tuple[str, ...] = ("none", "cv")
@@ -37,9 +38,8 @@ PREDICTION_SWEEPS_S: dict[str, tuple[float, ...]] = {
 """Prediction times T (s) of the sweeps (thesis figures 3.1, 3.5, 3.9, 4.1)."""
 
 
-ARDUPILOT_FOLLOW = "ardupilot-follow"
-"""ArduPilot's own FOLLOW mode as a follower law (the baseline): on the embedded simulator's FOLLOW model
-(:mod:`swarm_follow.sim.follow`, virtual time like every law) or on SITL (``--backend ardupilot``)."""
+# ARDUPILOT_FOLLOW: ArduPilot's own FOLLOW mode as a follower law (the baseline), on the embedded simulator's
+# FOLLOW model (swarm_follow.sim.follow, virtual time like every law) or on SITL (--backend ardupilot).
 
 
 class BenchError(ValueError):
