@@ -37,3 +37,20 @@ def test_import_contracts() -> None:
     python-control, matplotlib, pandas or textual; the nodes import neither the GCS, the bench nor the design."""
     proc = subprocess.run([_tool("lint-imports")], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_no_import_cycles() -> None:
+    """No module of swarm_follow imports, directly or through others, a module that imports it back (imports
+    under ``if TYPE_CHECKING:`` are annotations, not imports, and are left out)."""
+    import grimp
+
+    graph = grimp.build_graph("swarm_follow", exclude_type_checking_imports=True)
+    cycles = sorted(
+        {
+            tuple(sorted((module, imported)))
+            for module in graph.modules
+            for imported in graph.find_modules_directly_imported_by(module)
+            if graph.chain_exists(importer=imported, imported=module)
+        }
+    )
+    assert cycles == [], cycles
