@@ -261,7 +261,7 @@ def check_axes(
     ):
         if not axis:
             raise BenchError(f"bench: no {name} selected")
-    known = [*controllers.controller_names(), ARDUPILOT_FOLLOW]
+    known = controllers.law_names()
     for c in controllers_:
         if c not in known:
             raise BenchError(f"unknown controller {c!r}; choose from: {', '.join(known)}")

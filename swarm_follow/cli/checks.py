@@ -179,9 +179,8 @@ def check_connection(connect: str) -> None:
 
 def check_laws(controller: str, estimator: str, formation: str) -> None:
     from swarm_follow.core import controllers, estimation, formations
-    from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
-    names = [*controllers.controller_names(), ARDUPILOT_FOLLOW]
+    names = controllers.law_names()
     if controller not in names:
         fail(f"unknown controller {controller!r}; choose one of: {', '.join(names)}")
     if estimator not in estimation.estimator_names():

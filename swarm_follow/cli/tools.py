@@ -105,7 +105,6 @@ def formations_cmd(
 def laws_cmd() -> None:
     """List the follower laws (controllers) and master estimators."""
     from swarm_follow.core import controllers, estimation
-    from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
-    typer.echo("controllers: " + ", ".join([*controllers.controller_names(), ARDUPILOT_FOLLOW]))
+    typer.echo("controllers: " + ", ".join(controllers.law_names()))
     typer.echo("estimators:  " + ", ".join(estimation.estimator_names()))

@@ -12,7 +12,7 @@ from swarm_follow.core import controllers, formation_frame, formations, safety
 from swarm_follow.core.plausibility import PlausibilityLimits
 
 LOST_ACTIONS = ("hold", "land", "rtl")
-ARDUPILOT_FOLLOW = "ardupilot-follow"
+ARDUPILOT_FOLLOW = controllers.ARDUPILOT_FOLLOW
 """Controller name of the baseline that hands the slot to ArduPilot's FOLLOW mode (nodes/ardupilot_follow)."""
 
 

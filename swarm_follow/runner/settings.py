@@ -140,7 +140,7 @@ class RunSettings:
             raise ValueError(
                 f"unknown formation {self.formation!r}; choose one of: {', '.join(formations.formation_names())}"
             )
-        if self.controller not in [*controllers.controller_names(), ARDUPILOT_FOLLOW]:
+        if self.controller not in controllers.law_names():
             raise ValueError(
                 f"unknown controller {self.controller!r}; choose one of: "
                 f"{', '.join(controllers.controller_names())}"

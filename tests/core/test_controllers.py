@@ -526,3 +526,13 @@ def test_ffpid_accel_command_is_capped_and_zeroed_when_the_speed_limit_saturates
     np.testing.assert_allclose(cmd.acc_ned_m_s2, [0.0, 0.0, 0.5])  # horizontal zeroed, vertical kept
     with pytest.raises(ControlError):
         make_controller("ffpid", accel_command=2)
+
+
+def test_the_registry_names_every_law_a_run_can_fly_including_the_autopilots_follow() -> None:
+    from swarm_follow.core import controllers
+
+    names = controllers.law_names()
+    assert names[: len(controllers.controller_names())] == controllers.controller_names()
+    assert controllers.ARDUPILOT_FOLLOW in names and controllers.ARDUPILOT_FOLLOW not in controllers.CONTROLLERS
+    with pytest.raises(ValueError, match="unknown controller"):
+        controllers.make_controller(controllers.ARDUPILOT_FOLLOW)  # flown by the autopilot, not computed here

@@ -47,12 +47,15 @@ from swarm_follow.core.controllers.laws import (
     VelocityController,
 )
 from swarm_follow.core.controllers.registry import (
+    ARDUPILOT_FOLLOW,
+    AUTOPILOT_LAWS,
     CONTROLLERS,
     DEFAULT_CONTROLLER,
     TUNING_RANGES,
     ParamRange,
     controller_names,
     controller_params,
+    law_names,
     make_controller,
     param_ranges,
 )
@@ -68,6 +71,8 @@ from swarm_follow.core.controllers.slot import (
 )
 
 __all__ = [
+    "ARDUPILOT_FOLLOW",
+    "AUTOPILOT_LAWS",
     "CONTROLLERS",
     "DEFAULT_CONTROLLER",
     "TUNING_RANGES",
@@ -85,6 +90,7 @@ __all__ = [
     "VelocityController",
     "controller_names",
     "controller_params",
+    "law_names",
     "limit_velocity",
     "make_controller",
     "param_ranges",

@@ -84,8 +84,20 @@ DEFAULT_CONTROLLER = "ffpid"
 
 
 def controller_names() -> list[str]:
-    """The registered controller names."""
+    """The registered controller names (the laws this package computes)."""
     return list(CONTROLLERS)
+
+
+ARDUPILOT_FOLLOW = "ardupilot-follow"
+"""The baseline law that is not computed here: the follower node hands its vehicle to ArduPilot's own FOLLOW
+mode and relays the master's packets to it (``nodes/ardupilot_follow.py``). It takes no parameters."""
+AUTOPILOT_LAWS: tuple[str, ...] = (ARDUPILOT_FOLLOW,)
+"""Follower laws flown by the autopilot itself."""
+
+
+def law_names() -> list[str]:
+    """Every follower law a run can fly (``--controller``): the registered controllers, then the autopilot's."""
+    return [*controller_names(), *AUTOPILOT_LAWS]
 
 
 def controller_params(name: str) -> list[str]:
