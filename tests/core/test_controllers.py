@@ -533,6 +533,8 @@ def test_the_registry_names_every_law_a_run_can_fly_including_the_autopilots_fol
 
     names = controllers.law_names()
     assert names[: len(controllers.controller_names())] == controllers.controller_names()
-    assert controllers.ARDUPILOT_FOLLOW in names and controllers.ARDUPILOT_FOLLOW not in controllers.CONTROLLERS
+    assert (
+        controllers.ARDUPILOT_FOLLOW in names and controllers.ARDUPILOT_FOLLOW not in controllers.CONTROLLERS
+    )
     with pytest.raises(ValueError, match="unknown controller"):
         controllers.make_controller(controllers.ARDUPILOT_FOLLOW)  # flown by the autopilot, not computed here
