@@ -136,7 +136,7 @@ def markdown_report(
     parts = [
         "# swarm-follow bench\n",
         f"Generated {datetime.now(UTC):%Y-%m-%d %H:%M} UTC by `swarm_follow.bench` (the matrix is described in "
-        f"its module docstring). {len(rows)} flights ({status_text}); virtual-time speed: {speed_summary(rows)}.\n",
+        f"docs/design/bench.md). {len(rows)} flights ({status_text}); virtual-time speed: {speed_summary(rows)}.\n",
         "Metrics: slot error against the master's true pose and heading over the master's mission phase; a "
         "flight's row is its worst follower. Formation linear, 50 m spacing, seed 0.\n",
         "## Reproduction of the thesis (upv_followme, period 1.0 s, estimator none)\n",
