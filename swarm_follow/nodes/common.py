@@ -232,15 +232,22 @@ async def request_telemetry(vehicle: Any, fast_hz: float = TELEMETRY_RATE_HZ) ->
     ArduCopter streams nothing on a new link until asked (its MAVn_* stream rates default to 0); per-message intervals
     (MAV_CMD_SET_MESSAGE_INTERVAL) override the stream groups that REQUEST_DATA_STREAM sets.
     """
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
     await vehicle.request_streams(SLOW_TELEMETRY_RATE_HZ)
     for name in FAST_MESSAGES:
-        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
-        with contextlib.suppress(Exception):
-            await vehicle.link.command_long(
-                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / fast_hz, retries=2, timeout_s=0.5
-            )
+        await request_message(vehicle, name, fast_hz)
+
+
+async def request_message(vehicle: Any, name: str, rate_hz: float) -> None:
+    """Ask for one message at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL); an autopilot that refuses, or never
+    answers, is left as it is (the caller copes without the message)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+    with contextlib.suppress(Exception):
+        await vehicle.link.command_long(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, retries=2, timeout_s=0.5
+        )
 
 
 async def take_off(

@@ -22,7 +22,6 @@ The master's own telemetry is logged on every GLOBAL_POSITION_INT: the ground tr
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 from dataclasses import dataclass
@@ -43,6 +42,7 @@ from swarm_follow.nodes.common import (
     maybe_await,
     own_fix,
     packet_from_fix,
+    request_message,
     request_telemetry,
     sysid_of,
     take_off,
@@ -348,14 +348,8 @@ class MasterNode:
             await maybe_await(vehicle.send_velocity_ned(vel_n, vel_e, vel_d, yaw_rad))
 
     async def _request_landed_state(self) -> None:
-        with contextlib.suppress(Exception):  # an autopilot without it: the return modes end the flight
-            await self.io.vehicle.link.command_long(
-                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-                1e6 / LANDED_STATE_RATE_HZ,
-                retries=2,
-                timeout_s=0.5,
-            )
+        # an autopilot without it: the return modes end the flight (_pilot_landing)
+        await request_message(self.io.vehicle, "EXTENDED_SYS_STATE", LANDED_STATE_RATE_HZ)
 
     async def _fly_waypoints(self, mission: WaypointMission) -> None:
         """Upload the mission, fly it in AUTO; done at the last item, when AUTO ends (RTL, disarm), or when
