@@ -1,9 +1,36 @@
 """The Optuna study: opened or resumed from its folder (:func:`open_study`), and flown in batches of
-trials, step by step, with pruning and the separation constraint (:func:`run_study`)."""
+trials, step by step, with pruning and the separation constraint (:func:`run_study`).
+
+A batch's trials are asked together, fly their steps together, and are told in trial order when the
+batch is done (a trial stopped early, pruned or infeasible, stops flying but is told with the others).
+What a batch asks and how its trials are judged depend only on the study's seed and its finished
+history, never on how many processes the study took:
+
+* **The sampler.** Before each batch the study gets a fresh ``TPESampler`` seeded from the study's seed
+  and the number of finished (complete or pruned) trials (:func:`batch_seed`, a SHA-256 of both), so the
+  random start-up trials and TPE's candidates are drawn from the same random state whether the study
+  ran in one process or was interrupted and resumed. (Optuna's TPE (5.1) reads only complete
+  and pruned trials, plus the running ones as "constant liars": the batch's earlier trials while it
+  asks; never failed ones. It orders them by trial number but uses no number otherwise, so failed
+  trials in between change nothing. Its start-up count is of complete and pruned trials.)
+* **The pruner.** Optuna's ``PercentilePruner`` compares a trial's last reported step with the
+  complete trials' values at that step, and counts complete trials for its ``n_startup_trials``
+  (pruned and failed ones are not read; trial numbers not at all). A batch's trials are told only
+  when the batch ends, so every judgment in a batch sees the same complete trials: the earlier
+  batches' and the batch's margin rejections (told before any flight).
+* **An interruption.** The trials it cut stay running in the storage, with their parameters and the
+  steps they reported; :func:`run_study` flies them again first, under their own numbers, as the
+  batch they were (a step already reported is not reported again, and the pruner, which then judges
+  the trial's last reported step, is asked again only from that step on). So a resumed study asks,
+  flies and tells the same trials as an uninterrupted one, unless the interruption fell while a
+  batch was being told (milliseconds), or the study was continued to more trials from a number of
+  trials that was not a multiple of ``parallel_trials`` (the last batch was then a smaller one).
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -34,6 +61,11 @@ class _Live:
     params: dict[str, float]
     scores: list[float] = field(default_factory=list)
     rows: list[dict[str, Any]] = field(default_factory=list)
+    reported: int = -1
+    """The last step this trial had reported before an interruption cut it (-1: none)."""
+    verdict: tuple[Any, ...] | None = None
+    """How the trial ends, told when its batch is done: ``("pruned",)`` or ``("value", value,
+    violation, why)``."""
 
 
 class _Bar:
@@ -118,7 +150,6 @@ def open_study(cfg: TuneConfig, out_dir: Path) -> Any:
                 f"{out_dir} holds a different study (settings differ: {', '.join(changed)}); choose another --out"
             )
     runlog.RunFolder(out_dir).write_json(CONFIG_JSON, described)
-    sampler = optuna.samplers.TPESampler(seed=cfg.seed)
     pruner = (
         optuna.pruners.PercentilePruner(PRUNE_PERCENTILE, n_startup_trials=5, n_warmup_steps=0)
         if cfg.prune
@@ -128,17 +159,32 @@ def open_study(cfg: TuneConfig, out_dir: Path) -> Any:
         storage=f"sqlite:///{(out_dir / STUDY_DB).resolve()}",
         study_name=STUDY_NAME,
         direction="minimize",
-        sampler=sampler,
+        sampler=batch_sampler(cfg, 0),  # replaced before each batch (run_study)
         pruner=pruner,
         load_if_exists=True,
     )
-    state = optuna.trial.TrialState
-    for t in study.get_trials(deepcopy=False, states=(state.RUNNING, state.WAITING)):
-        if t.state == state.RUNNING:  # cut by an interruption: flown again
-            study.tell(t.number, state=state.FAIL)
+    # Trials cut by an interruption stay running: run_study flies them again first.
     if not study.trials:
         study.enqueue_trial(default_params(cfg.controller), user_attrs={"defaults": True})
     return study
+
+
+def batch_seed(seed: int, finished: int) -> int:
+    """The sampler's seed for the batch asked after ``finished`` finished trials of a study seeded
+    ``seed`` (a stable hash of both, not Python's per-process ``hash``)."""
+    digest = hashlib.sha256(f"swarm-follow tune {seed} {finished}".encode()).digest()
+    return int.from_bytes(digest[:4], "big")
+
+
+def batch_sampler(cfg: TuneConfig, finished: int) -> Any:
+    """A fresh TPE sampler for the batch asked after ``finished`` finished trials."""
+    return import_optuna().samplers.TPESampler(seed=batch_seed(cfg.seed, finished))
+
+
+def cut_trials(study: Any) -> list[Any]:
+    """The trials an interruption cut (running in the storage, by number): the next batch to fly."""
+    state = import_optuna().trial.TrialState
+    return sorted(study.get_trials(deepcopy=False, states=(state.RUNNING,)), key=lambda t: t.number)
 
 
 def _distributions(cfg: TuneConfig) -> dict[str, Any]:
@@ -155,7 +201,8 @@ def finished_trials(study: Any) -> list[Any]:
 
 
 def best_trial(study: Any) -> Any | None:
-    """The best feasible trial that flew every training flight (ties: the earliest)."""
+    """The best feasible trial that flew every training flight (ties: the earliest). Failed trials
+    are not read, so they change neither the best nor, in a tie, which trial is the earliest."""
     state = import_optuna().trial.TrialState
     good = [
         t
@@ -187,9 +234,16 @@ def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quie
     with _Bar(max(0, left) * len(template), quiet) as bar:
         bar.best(cfg.trials - left, cfg.trials, best.value if best else math.nan)
         while left > 0:
-            batch = [study.ask(dists) for _ in range(min(cfg.parallel_trials, left))]
+            cut = cut_trials(study)
+            if cut:  # the batch an interruption cut, whole (its trials hold their parameters)
+                batch = [optuna.trial.Trial(study, t._trial_id) for t in cut]
+                reported = [max(t.intermediate_values, default=-1) for t in cut]
+            else:
+                study.sampler = batch_sampler(cfg, len(finished_trials(study)))
+                batch = [study.ask(dists) for _ in range(min(cfg.parallel_trials, left))]
+                reported = [-1] * len(batch)
             live: list[_Live] = []
-            for trial in batch:
+            for trial, last in zip(batch, reported, strict=True):
                 params = {k: float(v) for k, v in trial.params.items()}
                 margins = law_margins(cfg.controller, params, period_s)
                 trial.set_user_attr("margins", margins)
@@ -199,7 +253,8 @@ def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quie
                     study.tell(trial, PENALTY)
                     bar.drop(len(template))
                 else:
-                    live.append(_Live(trial, params))
+                    live.append(_Live(trial, params, reported=last))
+            batch_live = list(live)
             steps = [
                 template[i : i + cfg.flights_per_step] for i in range(0, len(template), cfg.flights_per_step)
             ]
@@ -219,22 +274,27 @@ def run_study(cfg: TuneConfig, study: Any, executor: executors.Executor, *, quie
                 for k, t in enumerate(live):
                     verdict = _score_step(cfg, t, group, results[k * len(group) : (k + 1) * len(group)], bar)
                     if verdict is not None:  # failed, or too close: infeasible, stopped
-                        value, violation, why = verdict
-                        _tell(study, t, value, violation, why)
+                        t.verdict = ("value", *verdict)
                         bar.drop(remaining)
                         continue
-                    t.trial.report(float(np.mean(t.scores)), step)
-                    if remaining and t.trial.should_prune():
-                        _store(t)
-                        study.tell(t.trial, state=state.PRUNED)
+                    if step > t.reported:  # (a step reported before an interruption holds its value)
+                        t.trial.report(float(np.mean(t.scores)), step)
+                    # Before its last reported step, a resumed trial is known to have gone on.
+                    if remaining and step >= t.reported and t.trial.should_prune():
+                        t.verdict = ("pruned",)
                         bar.drop(remaining)
                     elif not remaining:
-                        _tell(study, t, float(np.mean(t.scores)), 0.0, None)
+                        t.verdict = ("value", float(np.mean(t.scores)), 0.0, None)
                     else:
                         still.append(t)
                 live = still
-                best = best_trial(study)
-                bar.best(cfg.trials - left, cfg.trials, best.value if best else math.nan)
+            for t in batch_live:  # told together, in trial order: the pruner saw none of them
+                if t.verdict == ("pruned",):
+                    _store(t)
+                    study.tell(t.trial, state=state.PRUNED)
+                elif t.verdict is not None:
+                    _tell(study, t, *t.verdict[1:])
+            best = best_trial(study)
             left = cfg.trials - len(finished_trials(study))
             bar.best(cfg.trials - left, cfg.trials, best.value if best else math.nan)
 
