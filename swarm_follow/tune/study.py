@@ -9,10 +9,12 @@ history, never on how many processes the study took:
 * **The sampler.** Before each batch the study gets a fresh ``TPESampler`` seeded from the study's seed
   and the number of finished (complete or pruned) trials (:func:`batch_seed`, a SHA-256 of both), so the
   random start-up trials and TPE's candidates are drawn from the same random state whether the study
-  ran in one process or was interrupted and resumed. (Optuna's TPE (5.1) reads only complete
-  and pruned trials, plus the running ones as "constant liars": the batch's earlier trials while it
-  asks; never failed ones. It orders them by trial number but uses no number otherwise, so failed
-  trials in between change nothing. Its start-up count is of complete and pruned trials.)
+  ran in one process or was interrupted and resumed. (Optuna 5.1's TPE, multivariate and with
+  ``constant_liar`` by default, reads only complete and pruned trials, plus the running ones as
+  constant liars: the batch's earlier trials while it asks; never failed ones. It orders them by
+  trial number but uses no number otherwise, so failed trials in between change nothing; its
+  start-up count, before which its inner ``RandomSampler`` draws, is of complete and pruned trials.
+  The first trial of a new study is the law's defaults, enqueued: no draw.)
 * **The pruner.** Optuna's ``PercentilePruner`` compares a trial's last reported step with the
   complete trials' values at that step, and counts complete trials for its ``n_startup_trials``
   (pruned and failed ones are not read; trial numbers not at all). A batch's trials are told only
