@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 
 from swarm_follow.cli import main
+from swarm_follow.cli.checks import read_key_file
+from swarm_follow.core.wire import KeyFileError
 from swarm_follow.runner import EXIT_TIME_LIMIT, RunSettings, fly_virtual
 
 FOLLOWER = ["node", "follower", "--connect", "tcp:127.0.0.1:5760", "--slot", "0", "--uavs", "2"]
@@ -63,6 +65,35 @@ def test_bad_key_files_are_one_line_errors(capsys: pytest.CaptureFixture[str], t
     big.write_text("ab" * 4000)
     for key in (fifo, Path("/dev/zero"), big, tmp_path):
         one_error_line(capsys, [*FOLLOWER, "--key-file", str(key)], "key file")
+
+
+def test_a_key_file_is_read_only_if_it_is_a_small_regular_file(tmp_path: Path) -> None:
+    """Row 8 of issue 16: a FIFO hung the node, /dev/zero gave MemoryError; over 4 KiB is refused."""
+    key = bytes(range(32))
+    hex_file = tmp_path / "key.hex"
+    hex_file.write_text(key.hex()[:32] + "\n  " + key.hex()[32:] + "\n")
+    assert read_key_file(hex_file) == key
+    assert read_key_file(str(hex_file)) == key
+    raw_file = tmp_path / "key.bin"
+    raw_file.write_bytes(b"\xff\x00 not hex at all \x01\x02")
+    assert read_key_file(raw_file) == b"\xff\x00 not hex at all \x01\x02"
+    with pytest.raises(KeyFileError, match="cannot read"):
+        read_key_file(tmp_path / "missing")
+    short = tmp_path / "short"
+    short.write_text("00" * 15)
+    with pytest.raises(KeyFileError, match=r"key file '.*short' holds a 15-byte hex key"):
+        read_key_file(short)
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path in (tmp_path, fifo, Path("/dev/zero")):  # a directory, what would block, what never ends
+        with pytest.raises(KeyFileError, match="not a regular file"):
+            read_key_file(path)
+    big = tmp_path / "big"
+    big.write_text("ab" * 2049)
+    with pytest.raises(KeyFileError, match="4098 bytes; at most 4096"):
+        read_key_file(big)
+    big.write_text("ab" * 2048)
+    assert len(read_key_file(big)) == 2048
 
 
 def test_field_nodes_refuse_to_start_unauthenticated_off_loopback(

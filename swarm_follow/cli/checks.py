@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn
 
@@ -19,6 +20,8 @@ companion computer's link carries far less."""
 
 KEY_FILE_ENV = "SWARM_FOLLOW_KEY_FILE"
 """Environment variable naming the pre-shared key file when ``--key-file`` is not given."""
+MAX_KEY_FILE_BYTES = 4096
+"""A key file larger than this (4 KiB) is refused."""
 
 
 class CliError(Exception):
@@ -111,15 +114,43 @@ def key_file_path(key_file: Path | None) -> Path | None:
 
 
 def load_key(key_file: Path | None) -> bytes | None:
+    """The key of ``--key-file`` (or ``$SWARM_FOLLOW_KEY_FILE``); None without either."""
     key_file = key_file_path(key_file)
     if key_file is None:
         return None
-    from swarm_follow.core import wire
+    from swarm_follow.core.wire import KeyFileError
 
     try:
-        return wire.load_key(key_file)
-    except (OSError, ValueError) as exc:
+        return read_key_file(key_file)
+    except KeyFileError as exc:
         fail(f"key file {key_file}: {exc}")
+
+
+def read_key_file(path: str | os.PathLike[str]) -> bytes:
+    """The key a shared key file holds (:func:`swarm_follow.core.wire.key_from_bytes`: hex or raw, ≥ 16 bytes).
+
+    Raises :class:`~swarm_follow.core.wire.KeyFileError` for a missing/unreadable file, anything but a
+    regular file (a FIFO would block, ``/dev/zero`` never end), a file over :data:`MAX_KEY_FILE_BYTES` or a
+    key too short.
+    """
+    from swarm_follow.core.wire import KeyFileError, key_from_bytes
+
+    name = os.fspath(path)
+    try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise KeyFileError(f"key file {name!r} is not a regular file")
+        if info.st_size > MAX_KEY_FILE_BYTES:
+            raise KeyFileError(
+                f"key file {name!r} is {info.st_size} bytes; at most {MAX_KEY_FILE_BYTES} allowed"
+            )
+        with open(path, "rb") as handle:
+            raw = handle.read(MAX_KEY_FILE_BYTES + 1)
+    except OSError as exc:
+        raise KeyFileError(f"cannot read key file {name!r}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_KEY_FILE_BYTES:  # grew after the stat
+        raise KeyFileError(f"key file {name!r} is over {MAX_KEY_FILE_BYTES} bytes")
+    return key_from_bytes(raw, f"key file {name!r}")
 
 
 def key_notice(key: bytes | None, broadcast: str, insecure: bool, command: str) -> str | None:

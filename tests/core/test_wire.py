@@ -1,13 +1,11 @@
-"""Tests of swarm_follow.core.wire: layout, round trip, strict decoding, HMAC tags, key files, PacketFilter."""
+"""Tests of swarm_follow.core.wire: layout, round trip, strict decoding, HMAC tags, keys, PacketFilter."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import random
 import struct
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -28,7 +26,7 @@ from swarm_follow.core.wire import (
     WireError,
     decode,
     encode,
-    load_key,
+    key_from_bytes,
 )
 
 KEY_A = bytes(range(32))
@@ -398,48 +396,20 @@ def test_short_key_in_decode_is_wire_error() -> None:
 # ----------------------------------------------------------------------------------------- key files
 
 
-def test_load_key_hex_and_raw(tmp_path: Path) -> None:
+def test_a_key_files_bytes_hold_a_hex_or_raw_key() -> None:
     key = wire.new_key()
     assert len(key) == 32
-    hex_file = tmp_path / "key.hex"
-    hex_file.write_text(key.hex()[:32] + "\n  " + key.hex()[32:] + "\n")
-    assert load_key(hex_file) == key
-    raw_file = tmp_path / "key.bin"
+    assert key_from_bytes((key.hex()[:32] + "\n  " + key.hex()[32:] + "\n").encode()) == key
     raw = b"\xff\x00 not hex at all \x01\x02"
-    raw_file.write_bytes(raw)
-    assert load_key(raw_file) == raw
-    assert load_key(str(hex_file)) == key
+    assert key_from_bytes(raw) == raw
+    assert len(key_from_bytes(b"ab" * 2048)) == 2048
 
 
-def test_load_key_errors(tmp_path: Path) -> None:
-    with pytest.raises(KeyFileError, match="cannot read"):
-        load_key(tmp_path / "missing")
-    short = tmp_path / "short"
-    short.write_text("00" * 15)
-    with pytest.raises(KeyFileError, match="15-byte hex key"):
-        load_key(short)
-    empty = tmp_path / "empty"
-    empty.write_bytes(b"")
-    with pytest.raises(KeyFileError, match="at least 16"):
-        load_key(empty)
-    with pytest.raises(KeyFileError, match="not a regular file"):
-        load_key(tmp_path)  # a directory
-
-
-def test_load_key_refuses_what_would_hang_or_exhaust_memory(tmp_path: Path) -> None:
-    """Row 8 of issue 16: a FIFO hung the node, /dev/zero gave MemoryError; over 4 KiB is refused."""
-    fifo = tmp_path / "fifo"
-    os.mkfifo(fifo)
-    with pytest.raises(KeyFileError, match="not a regular file"):
-        load_key(fifo)
-    with pytest.raises(KeyFileError, match="not a regular file"):
-        load_key("/dev/zero")
-    big = tmp_path / "big"
-    big.write_text("ab" * 2049)
-    with pytest.raises(KeyFileError, match="4098 bytes; at most 4096"):
-        load_key(big)
-    big.write_text("ab" * 2048)
-    assert len(load_key(big)) == 2048
+def test_a_short_key_is_refused_naming_its_source() -> None:
+    with pytest.raises(KeyFileError, match="key file 'short' holds a 15-byte hex key; at least 16"):
+        key_from_bytes(b"00" * 15, "key file 'short'")
+    with pytest.raises(KeyFileError, match="0-byte raw key; at least 16"):
+        key_from_bytes(b"")
 
 
 # -------------------------------------------------------------------------------------- PacketFilter

@@ -53,9 +53,9 @@ physical bound (:data:`FLOAT_LIMITS`, e.g. |velocity| ≤ 500 m/s): a packet out
 and is rejected on decoding. The bounds are integers, exact in float32, so a value inside them stays inside
 after the float32 cast (rounding is monotone) and round trips always decode.
 
-Authentication: with a key (≥ 16 bytes, e.g. from :func:`load_key`) :func:`encode` sets the tagged bit and
-appends a 16-byte truncated HMAC-SHA256 over header + body. :func:`decode` with a key requires and verifies
-the tag (constant-time compare); ``require_tag=False`` accepts untagged packets too (rollout), but a tagged
+Authentication: with a key (≥ 16 bytes, e.g. from :func:`key_from_bytes`) :func:`encode` sets the tagged
+bit and appends a 16-byte truncated HMAC-SHA256 over header + body. :func:`decode` with a key requires and
+verifies the tag (constant-time compare); ``require_tag=False`` accepts untagged packets too (rollout), but a tagged
 packet is always verified, and a tagged packet without a key is rejected. The tag proves origin and
 integrity; freshness comes from the tagged ``utc_us`` stamp: a receiver accepts a tagged packet only if
 its stamp is newer than the last accepted from that ``(sysid, role)``, across restarts of either side
@@ -71,7 +71,6 @@ from __future__ import annotations
 from swarm_follow.core.wire.codec import (
     FLOAT_LIMITS,
     MAGIC,
-    MAX_KEY_FILE_BYTES,
     MIN_KEY_SIZE,
     PACKET_SIZE,
     RX_LOSS_UNKNOWN,
@@ -95,13 +94,12 @@ from swarm_follow.core.wire.filter import (
     SenderKey,
     Verdict,
 )
-from swarm_follow.core.wire.keys import load_key, new_key
+from swarm_follow.core.wire.keys import key_from_bytes, new_key
 
 __all__ = [
     "ACCEPT_REASONS",
     "FLOAT_LIMITS",
     "MAGIC",
-    "MAX_KEY_FILE_BYTES",
     "MIN_KEY_SIZE",
     "PACKET_SIZE",
     "REJECT_REASONS",
@@ -121,6 +119,6 @@ __all__ = [
     "WireError",
     "decode",
     "encode",
-    "load_key",
+    "key_from_bytes",
     "new_key",
 ]

@@ -16,8 +16,6 @@ VERSION = 3
 (same layout) made ``utc_us`` the sender's freshness stamp, strictly increasing across restarts."""
 TAG_SIZE = 16
 MIN_KEY_SIZE = 16
-MAX_KEY_FILE_BYTES = 4096
-"""A key file larger than this (4 KiB) is refused."""
 SLOT_NONE = 255
 RX_LOSS_UNKNOWN = 255
 """``rx_loss_pct`` of a packet whose sender has no loss figure (a master, or too few packets yet)."""
@@ -39,7 +37,8 @@ class WireError(ValueError):
 
 
 class KeyFileError(ValueError):
-    """Raised by :func:`load_key` for a missing, unreadable or too short key file."""
+    """A key file that holds no usable key: too short (:func:`~swarm_follow.core.wire.keys.key_from_bytes`),
+    or (raised by the shell that reads it) missing, unreadable, not a regular file or too large."""
 
 
 class Role(IntEnum):
