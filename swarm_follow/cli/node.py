@@ -6,15 +6,16 @@ both. Either way the same checks run before anything connects."""
 from __future__ import annotations
 
 import sys
+from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from swarm_follow.cli import options as opt
 from swarm_follow.cli.app import node_app
 from swarm_follow.cli.checks import (
     MAX_CONTROL_RATE_HZ,
-    build_safety_config,
     check_connection,
     check_laws,
     check_log_dir,
@@ -22,40 +23,8 @@ from swarm_follow.cli.checks import (
     fail,
     key_notice,
     load_key,
-    load_law_params,
-    parse_params,
-    parse_turn_rate,
     replay_state_dir,
     resolve_master_timeout,
-)
-from swarm_follow.cli.options import (
-    AltitudeFloor,
-    Broadcast,
-    Connect,
-    Controller,
-    Estimator,
-    EstimatorParams,
-    FenceMaxAlt,
-    FenceRadius,
-    Formation,
-    FormationHeading,
-    FormationTurnRate,
-    Insecure,
-    KeyFile,
-    LandingSpacing,
-    LawParams,
-    LawParamsFile,
-    LostAction,
-    LostActionAfter,
-    MasterTimeout,
-    MaxSpeed,
-    MinSeparation,
-    NodeConfig,
-    NodeLogDir,
-    NodeSpeedup,
-    Spacing,
-    StateDir,
-    TakeoffAlt,
 )
 
 if TYPE_CHECKING:
@@ -63,143 +32,101 @@ if TYPE_CHECKING:
     from swarm_follow.nodes.master import MasterConfig
     from swarm_follow.nodes.process import ProcessOptions
 
-PROCESS_OPTIONS = frozenset(
-    {"connect", "config", "broadcast", "speedup", "log_dir", "key_file", "state_dir", "insecure"}
-)
+PROCESS_OPTIONS = frozenset({"connect", "broadcast", *(f.name for f in fields(opt.NodeProcessOptions))})
 """The options of a node command that are not its configuration: they still apply with ``--config``."""
 
 
 @node_app.command("master")
+@opt.expand_groups
 def node_master(
     ctx: typer.Context,
-    connect: Connect,
+    connect: opt.Connect,
     period: Annotated[float, typer.Option(help="Broadcast period, s.")] = 0.1,
-    broadcast: Broadcast = "127.255.255.255:14650",
+    broadcast: opt.Broadcast = "127.255.255.255:14650",
     mission: Annotated[str | None, typer.Option(help="Scripted pilot: fly this mission (omit: passive).")] = (
         None
     ),
     followers: Annotated[int, typer.Option(help="Scripted: followers to wait for in slot.")] = 0,
     takeoff_alt: Annotated[float, typer.Option(help="Scripted: take-off altitude, m.")] = 20.0,
-    speedup: NodeSpeedup = 1.0,
-    log_dir: NodeLogDir = None,
-    key_file: KeyFile = None,
-    state_dir: StateDir = None,
-    insecure: Insecure = False,
-    config: NodeConfig = None,
+    *,
+    node: opt.NodeProcessOptions,
 ) -> None:
     """Publish the master's state (and fly it, with --mission)."""
+    from swarm_follow.nodes.master import MasterConfig
     from swarm_follow.nodes.process import run_node_process
 
-    if config is not None:
-        _no_config_options(ctx, config)
-        master = _master_from_file(config)
+    if node.config is not None:
+        _no_config_options(ctx, node.config)
+        master = _master_from_file(node.config)
         period, takeoff_alt = master.period_s, master.takeoff_alt_m
     check_positive("--period", period)
     resolve_master_timeout(None, period)
-    check_positive("--speedup", speedup)
+    check_positive("--speedup", node.speedup)
     check_positive("--takeoff-alt", takeoff_alt)
-    _check_io(connect, log_dir, broadcast)
-    if config is None:
-        master = _master_from_options(period, mission, followers, takeoff_alt)
-    options = _process_options(
-        connect, broadcast, speedup, log_dir, key_file, state_dir, insecure, "node master"
-    )
+    _check_io(connect, node.log_dir, broadcast)
+    if node.config is None:
+        master = opt.config_from(
+            MasterConfig, ctx.params, mission=_load_flight(mission), expected_followers=followers
+        )
+    options = _process_options(connect, broadcast, node, "node master")
     raise typer.Exit(run_node_process("master", options, master))
 
 
 @node_app.command("follower")
+@opt.expand_groups
 def node_follower(
     ctx: typer.Context,
-    connect: Connect,
+    connect: opt.Connect,
     slot: Annotated[int | None, typer.Option(help="Formation slot this follower holds (0-based).")] = None,
     uavs: Annotated[int | None, typer.Option(help="Formation size, master included.")] = None,
-    formation: Formation = "linear",
-    spacing: Spacing = 50.0,
-    controller: Controller = "ffpid",
-    estimator: Estimator = "kalman",
+    formation: opt.Formation = "linear",
+    spacing: opt.Spacing = 50.0,
+    controller: opt.Controller = "ffpid",
+    estimator: opt.Estimator = "kalman",
     control_rate: Annotated[float, typer.Option(help="Control loop rate, Hz.")] = 10.0,
-    broadcast: Broadcast = "127.255.255.255:14650",
+    broadcast: opt.Broadcast = "127.255.255.255:14650",
     master_sysid: Annotated[int | None, typer.Option(help="Only follow this master sysid.")] = None,
     period: Annotated[float, typer.Option(help="The master's broadcast period (and ours), s.")] = 0.1,
-    master_timeout: MasterTimeout = None,
-    lost_action: LostAction = "land",
-    lost_action_after: LostActionAfter = 10.0,
-    min_separation: MinSeparation = 5.0,
-    altitude_floor: AltitudeFloor = 10.0,
-    fence_radius: FenceRadius = None,
-    fence_max_alt: FenceMaxAlt = None,
-    max_speed: MaxSpeed = 12.0,
-    landing_spacing: LandingSpacing = 8.0,
-    formation_heading: FormationHeading = "master",
-    formation_turn_rate: FormationTurnRate = "auto",
-    controller_param: LawParams = None,
-    controller_params: LawParamsFile = None,
-    estimator_param: EstimatorParams = None,
-    takeoff_alt: TakeoffAlt = 20.0,
+    *,
+    flight: opt.FlightOptions,
+    takeoff_alt: opt.TakeoffAlt = 20.0,
     no_takeoff: Annotated[bool, typer.Option(help="The copter is already flying: don't arm or take off.")] = (
         False
     ),
-    speedup: NodeSpeedup = 1.0,
-    log_dir: NodeLogDir = None,
-    key_file: KeyFile = None,
-    state_dir: StateDir = None,
-    insecure: Insecure = False,
-    config: NodeConfig = None,
+    node: opt.NodeProcessOptions,
 ) -> None:
     """Hold a formation slot around the master (--slot and --uavs, or --config FILE)."""
     from swarm_follow.nodes.process import run_node_process
 
-    if config is not None:
-        _no_config_options(ctx, config)
-        follower = _follower_from_file(config, connect, log_dir, broadcast, speedup)
+    if node.config is not None:
+        _no_config_options(ctx, node.config)
+        follower = _follower_from_file(node.config, connect, node.log_dir, broadcast, node.speedup)
     else:
         if slot is None or uavs is None:
             fail(f"Missing option '{'--slot' if slot is None else '--uavs'}' (or give --config FILE).")
         for name, value in (
             ("--spacing", spacing),
             ("--control-rate", control_rate),
-            ("--speedup", speedup),
+            ("--speedup", node.speedup),
             ("--period", period),
             ("--takeoff-alt", takeoff_alt),
         ):
             check_positive(name, value)
         _check_follower_ids(control_rate, uavs, master_sysid)
-        safety_config = build_safety_config(
-            min_separation, altitude_floor, fence_radius, fence_max_alt, max_speed
-        )
-        _check_io(connect, log_dir, broadcast)
+        _check_io(connect, node.log_dir, broadcast)
         check_laws(controller, estimator, formation)
         from swarm_follow.nodes.follower_config import FollowerConfig
 
+        parsed = flight.parsed_fields(controller, period, node.speedup)
         try:
-            follower = FollowerConfig(
-                slot_index=slot,
-                n_uavs=uavs,
-                formation=formation,
-                spacing_m=spacing,
-                controller=controller,
-                estimator=estimator,
-                control_rate_hz=control_rate,
-                takeoff_alt_m=takeoff_alt,
-                takeoff=not no_takeoff,
-                master_sysid=master_sysid,
-                master_timeout_s=resolve_master_timeout(master_timeout, period, speedup),
-                lost_action=lost_action,
-                lost_action_after_s=lost_action_after,
-                publish_period_s=period,
-                safety=safety_config,
-                controller_params=load_law_params(controller, controller_params, controller_param),
-                estimator_params=parse_params("--estimator-param", estimator_param),
-                landing_spacing_m=landing_spacing,
-                formation_heading=formation_heading,
-                formation_turn_rate_deg_s=parse_turn_rate(formation_turn_rate),
-            )
+            follower = opt.config_from(
+                FollowerConfig, ctx.params, **parsed,
+                slot_index=slot, n_uavs=uavs, publish_period_s=period, takeoff=not no_takeoff,
+            )  # fmt: skip
             _check_follower_config(follower)
         except ValueError as exc:
             fail(str(exc))
-    options = _process_options(
-        connect, broadcast, speedup, log_dir, key_file, state_dir, insecure, "node follower"
-    )
+    options = _process_options(connect, broadcast, node, "node follower")
     raise typer.Exit(run_node_process("follower", options, follower))
 
 
@@ -246,19 +173,6 @@ def _no_config_options(ctx: typer.Context, config: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------------ configs
-def _master_from_options(
-    period: float, mission: str | None, followers: int, takeoff_alt: float
-) -> MasterConfig:
-    from swarm_follow.nodes.master import MasterConfig
-
-    return MasterConfig(
-        period_s=period,
-        mission=_load_flight(mission),
-        takeoff_alt_m=takeoff_alt,
-        expected_followers=followers,
-    )
-
-
 def _master_from_file(path: Path) -> MasterConfig:
     from swarm_follow.nodes.configfile import ConfigFileError, from_data, read_config_file
     from swarm_follow.nodes.master import MasterConfig
@@ -311,23 +225,16 @@ def _follower_from_file(
 
 # ------------------------------------------------------------------------------------------ the process
 def _process_options(
-    connect: str,
-    broadcast: str,
-    speedup: float,
-    log_dir: Path | None,
-    key_file: Path | None,
-    state_dir: Path | None,
-    insecure: bool,
-    command: str,
+    connect: str, broadcast: str, node: opt.NodeProcessOptions, command: str
 ) -> ProcessOptions:
     """The node process's I/O side; prints the broadcast-key notice once everything is checked."""
     from swarm_follow.nodes.process import ProcessOptions
 
-    key = load_key(key_file)
-    notice = key_notice(key, broadcast, insecure, command)
+    key = load_key(node.key_file)
+    notice = key_notice(key, broadcast, node.insecure, command)
     options = ProcessOptions(
-        connect=connect, broadcast=broadcast, speedup=speedup, log_dir=log_dir, key=key,
-        state_dir=replay_state_dir(key_file, state_dir, key),
+        connect=connect, broadcast=broadcast, speedup=node.speedup, log_dir=node.log_dir, key=key,
+        state_dir=replay_state_dir(node.key_file, node.state_dir, key),
     )  # fmt: skip
     if notice:
         print(notice, file=sys.stderr)
