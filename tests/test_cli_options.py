@@ -1,0 +1,111 @@
+"""The command line's options reach the configs they set: each is copied by name (``--spacing`` →
+``spacing_m``, :func:`swarm_follow.cli.options.config_from`), so every option of a command is given here
+once, with a value other than its default, and the config the command builds is compared field by field."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from swarm_follow import runner
+from swarm_follow.cli import main
+from swarm_follow.core.safety import SafetyConfig
+from swarm_follow.nodes.follower_config import FollowerConfig
+from swarm_follow.nodes.master import MasterConfig
+
+
+def recorder(calls: list[tuple[Any, ...]]) -> Callable[..., int]:
+    """A stand-in for what a command starts: it records its arguments and returns exit code 0."""
+
+    def record(*args: Any) -> int:
+        calls.append(args)
+        return 0
+
+    return record
+
+
+def test_every_follower_option_reaches_its_config_field(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The options are copied into FollowerConfig by name (``--spacing`` → ``spacing_m``): each one lands."""
+    from swarm_follow.nodes import process
+
+    started: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(process, "run_node_process", recorder(started))
+    law_file = tmp_path / "law.json"
+    law_file.write_text(json.dumps({"kp_ne": 1.5, "ki_ne": 0.1}))
+    argv = ["node", "follower", "--connect", "tcp:127.0.0.1:5760", "--slot", "2", "--uavs", "4",
+            "--formation", "circle", "--spacing", "30", "--controller", "pid", "--estimator", "cv",
+            "--control-rate", "20", "--master-sysid", "7", "--period", "0.2", "--master-timeout", "1.5",
+            "--lost-action", "hold", "--lost-action-after", "4", "--min-separation", "6",
+            "--altitude-floor", "12", "--fence-radius", "500", "--fence-max-alt", "120", "--max-speed", "9",
+            "--landing-spacing", "7", "--formation-heading", "track", "--formation-turn-rate", "inf",
+            "--controller-params", str(law_file), "--controller-param", "kp_ne=2",
+            "--estimator-param", "assumed_min_latency_s=0.05", "--takeoff-alt", "25", "--no-takeoff",
+            "--speedup", "2", "--log-dir", str(tmp_path / "logs")]  # fmt: skip
+    assert main(argv) == 0
+    ((role, options, config),) = started
+    assert role == "follower"
+    assert config == FollowerConfig(
+        slot_index=2, n_uavs=4, formation="circle", spacing_m=30.0, controller="pid", estimator="cv",
+        control_rate_hz=20.0, master_sysid=7, publish_period_s=0.2, master_timeout_s=1.5, lost_action="hold",
+        lost_action_after_s=4.0, landing_spacing_m=7.0, formation_heading="track",
+        formation_turn_rate_deg_s=math.inf, controller_params={"kp_ne": 2.0, "ki_ne": 0.1},
+        estimator_params={"assumed_min_latency_s": 0.05}, takeoff_alt_m=25.0, takeoff=False,
+        safety=SafetyConfig(min_separation_m=6.0, altitude_floor_m=12.0, fence_radius_m=500.0,
+                            fence_max_alt_m=120.0, max_speed_h_m_s=9.0),
+    )  # fmt: skip
+    assert options == process.ProcessOptions(
+        connect="tcp:127.0.0.1:5760",
+        broadcast="127.255.255.255:14650",
+        speedup=2.0,
+        log_dir=tmp_path / "logs",
+    )
+
+
+def test_the_master_options_reach_its_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    from swarm_follow.nodes import process
+
+    started: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(process, "run_node_process", recorder(started))
+    argv = ["node", "master", "--connect", "tcp:127.0.0.1:5760", "--period", "0.5", "--mission", "square",
+            "--followers", "3", "--takeoff-alt", "15"]  # fmt: skip
+    assert main(argv) == 0
+    ((role, _, config),) = started
+    assert isinstance(config, MasterConfig)
+    assert role == "master" and config.mission is not None and config.mission.name == "square"
+    assert dataclasses.replace(config, mission=None) == MasterConfig(period_s=0.5, takeoff_alt_m=15.0,
+                                                                     expected_followers=3)  # fmt: skip
+
+
+def test_every_run_option_reaches_its_setting(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    flown: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(runner, "run_realtime_swarm", recorder(flown))
+    key = tmp_path / "swarm.key"
+    key.write_text(bytes(range(32)).hex())
+    argv = ["run", "--formation", "circle", "--followers", "4", "--spacing", "30", "--mission", "square",
+            "--period", "0.2", "--controller", "pid", "--estimator", "cv", "--speedup", "2",
+            "--log-dir", str(tmp_path / "runs"), "--key-file", str(key), "--broadcast", "127.0.0.255:14700",
+            "--base-port", "6000", "--takeoff-alt", "25", "--quiet", "--gcs", "--insecure",
+            "--master-timeout", "1.5", "--lost-action", "hold", "--lost-action-after", "4",
+            "--min-separation", "6", "--altitude-floor", "12", "--fence-radius", "500", "--fence-max-alt", "120",
+            "--max-speed", "9", "--landing-spacing", "7", "--formation-heading", "track",
+            "--formation-turn-rate", "45", "--controller-param", "prediction_s=0.3",
+            "--estimator-param", "assumed_min_latency_s=0.05", "--sim-param", "SIM_YAW_TILT=0"]  # fmt: skip
+    assert main(argv) == 0
+    assert flown == [(runner.RunSettings(
+        formation="circle", followers=4, spacing_m=30.0, mission="square", period_s=0.2, controller="pid",
+        estimator="cv", speedup=2.0, log_root=tmp_path / "runs", key=bytes(range(32)), insecure=True,
+        broadcast="127.0.0.255:14700", base_port=6000, takeoff_alt_m=25.0, live=False, gcs=True,
+        master_timeout_s=1.5, lost_action="hold", lost_action_after_s=4.0, landing_spacing_m=7.0,
+        formation_heading="track", formation_turn_rate_deg_s=45.0, controller_params={"prediction_s": 0.3},
+        estimator_params={"assumed_min_latency_s": 0.05}, sim_params={"SIM_YAW_TILT": 0.0},
+        safety=SafetyConfig(min_separation_m=6.0, altitude_floor_m=12.0, fence_radius_m=500.0,
+                            fence_max_alt_m=120.0, max_speed_h_m_s=9.0),
+    ),)]  # fmt: skip
