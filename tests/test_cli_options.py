@@ -5,6 +5,7 @@ once, with a value other than its default, and the config the command builds is 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Callable
@@ -20,11 +21,13 @@ from swarm_follow.nodes.follower_config import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
 
 
-def recorder(calls: list[tuple[Any, ...]]) -> Callable[..., int]:
-    """A stand-in for what a command starts: it records its arguments and returns exit code 0."""
+def recorder(calls: list[tuple[Any, ...]], function: Callable[..., int]) -> Callable[..., int]:
+    """A stand-in for ``function`` (what a command starts, of the same signature): it records its arguments
+    (keyword ones as a last dict, if any) and returns exit code 0."""
 
-    def record(*args: Any) -> int:
-        calls.append(args)
+    @functools.wraps(function)
+    def record(*args: Any, **kwargs: Any) -> int:
+        calls.append((*args, kwargs) if kwargs else args)
         return 0
 
     return record
@@ -37,7 +40,7 @@ def test_every_follower_option_reaches_its_config_field(
     from swarm_follow.nodes import process
 
     started: list[tuple[Any, ...]] = []
-    monkeypatch.setattr(process, "run_node_process", recorder(started))
+    monkeypatch.setattr(process, "run_node_process", recorder(started, process.run_node_process))
     law_file = tmp_path / "law.json"
     law_file.write_text(json.dumps({"kp_ne": 1.5, "ki_ne": 0.1}))
     argv = ["node", "follower", "--connect", "tcp:127.0.0.1:5760", "--slot", "2", "--uavs", "4",
@@ -73,7 +76,7 @@ def test_the_master_options_reach_its_config(monkeypatch: pytest.MonkeyPatch) ->
     from swarm_follow.nodes import process
 
     started: list[tuple[Any, ...]] = []
-    monkeypatch.setattr(process, "run_node_process", recorder(started))
+    monkeypatch.setattr(process, "run_node_process", recorder(started, process.run_node_process))
     argv = ["node", "master", "--connect", "tcp:127.0.0.1:5760", "--period", "0.5", "--mission", "square",
             "--followers", "3", "--takeoff-alt", "15"]  # fmt: skip
     assert main(argv) == 0
@@ -86,7 +89,7 @@ def test_the_master_options_reach_its_config(monkeypatch: pytest.MonkeyPatch) ->
 
 def test_every_run_option_reaches_its_setting(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     flown: list[tuple[Any, ...]] = []
-    monkeypatch.setattr(runner, "run_realtime_swarm", recorder(flown))
+    monkeypatch.setattr(runner, "run_realtime_swarm", recorder(flown, runner.run_realtime_swarm))
     key = tmp_path / "swarm.key"
     key.write_text(bytes(range(32)).hex())
     argv = ["run", "--formation", "circle", "--followers", "4", "--spacing", "30", "--mission", "square",
@@ -109,3 +112,52 @@ def test_every_run_option_reaches_its_setting(monkeypatch: pytest.MonkeyPatch, t
         safety=SafetyConfig(min_separation_m=6.0, altitude_floor_m=12.0, fence_radius_m=500.0,
                             fence_max_alt_m=120.0, max_speed_h_m_s=9.0),
     ),)]  # fmt: skip
+
+
+def test_every_sim_and_sitl_option_reaches_the_simulator(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    from swarm_follow.sim import command as sim_command
+    from swarm_follow.sitl import command as sitl_command
+
+    started: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(sim_command, "run_sim", recorder(started, sim_command.run_sim))
+    monkeypatch.setattr(sitl_command, "run_sitl", recorder(started, sitl_command.run_sitl))
+    common = ["--vehicles", "3", "--home", "1,2,3,4", "--layout", "grid", "--ground-spacing", "7",
+              "--speedup", "2", "--base-port", "6000"]  # fmt: skip
+    assert main(["sim", *common, "--seed", "5", "--out", "udpout:127.0.0.1:14550", "--ready-delay", "1",
+                 "--host", "127.0.0.2", "--wind", "3,90", "--gps-noise", "0.5", "--param", "SIM_YAW_TILT=0",
+                 "--truth-log", str(tmp_path / "truth.csv")]) == 0  # fmt: skip
+    assert main(["sitl", *common, "--workdir", str(tmp_path), "--sitl-binary", str(tmp_path / "ac")]) == 0
+    same = {
+        "vehicles": 3,
+        "home": "1,2,3,4",
+        "layout": "grid",
+        "spacing_m": 7.0,
+        "speedup": 2.0,
+        "base_port": 6000,
+    }
+    assert started == [
+        ({**same, "seed": 5, "out": ["udpout:127.0.0.1:14550"], "ready_delay_s": 1.0, "host": "127.0.0.2",
+          "wind": "3,90", "gps_noise_m": 0.5, "params": {"SIM_YAW_TILT": 0.0},
+          "truth_log": tmp_path / "truth.csv"},),
+        ({**same, "workdir": tmp_path, "sitl_binary": tmp_path / "ac"},),
+    ]  # fmt: skip
+
+
+def test_every_gcs_option_reaches_its_settings(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from swarm_follow.gcs import app as gcs_app
+
+    started: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(gcs_app, "run_gcs", recorder(started, gcs_app.run_gcs))
+    key = tmp_path / "swarm.key"
+    key.write_text(bytes(range(32)).hex())
+    assert main(["gcs", "--connect", "tcp:127.0.0.1:5760", "--forward", "udpout:127.0.0.1:14550",
+                 "--broadcast", "127.255.255.255:14650", "--log-dir", str(tmp_path), "--formation", "circle",
+                 "--spacing", "30", "--takeoff-alt", "15", "--key-file", str(key), "--formation-heading", "track",
+                 "--formation-turn-rate", "30", "--max-speed", "9"]) == 0  # fmt: skip
+    settings = gcs_app.GcsSettings(formation="circle", spacing_m=30.0, takeoff_alt_m=15.0, key=bytes(range(32)),
+                                   formation_heading="track", formation_turn_rate_deg_s=30.0,
+                                   follower_max_speed_h_m_s=9.0)  # fmt: skip
+    assert started == [(["tcp:127.0.0.1:5760"], None, ["udpout:127.0.0.1:14550"], "127.255.255.255:14650",
+                         tmp_path, settings)]  # fmt: skip

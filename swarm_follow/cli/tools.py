@@ -8,9 +8,9 @@ from typing import Annotated
 
 import typer
 
+from swarm_follow.cli import options as opt
 from swarm_follow.cli.app import app
 from swarm_follow.cli.checks import check_positive, fail, load_key, parse_turn_rate
-from swarm_follow.cli.options import FormationHeading, FormationTurnRate, MaxSpeed, Spacing
 
 
 @app.command()
@@ -39,6 +39,7 @@ def report(
 # ---------------------------------------------------------------------------------------------------- gcs
 @app.command()
 def gcs(
+    ctx: typer.Context,
     connect: Annotated[
         list[str] | None, typer.Option(help="A vehicle's connection string (repeatable).")
     ] = None,
@@ -51,26 +52,26 @@ def gcs(
     broadcast: Annotated[str | None, typer.Option(help="The swarm's state broadcast ADDR:PORT.")] = None,
     log_dir: Annotated[Path | None, typer.Option(help="Run folder for the event log.")] = None,
     formation: Annotated[str, typer.Option(help="Formation, for the plan view.")] = "linear",
-    spacing: Spacing = 50.0,
+    spacing: opt.Spacing = 50.0,
     takeoff_alt: Annotated[float, typer.Option(help="Altitude of 'arm + take off all', m.")] = 10.0,
     key_file: Annotated[Path | None, typer.Option(help="Pre-shared key of the broadcasts.")] = None,
-    formation_heading: FormationHeading = "master",
-    formation_turn_rate: FormationTurnRate = "auto",
-    max_speed: MaxSpeed = 12.0,
+    formation_heading: opt.FormationHeading = "master",
+    formation_turn_rate: opt.FormationTurnRate = "auto",
+    max_speed: opt.MaxSpeed = 12.0,
 ) -> None:
     """The field ground station: every copter's health, the plan view, bulk commands. With --broadcast, slot
     errors are measured about the followers' formation frame (give it their --formation-* and --max-speed)."""
-    from swarm_follow.gcs.app import run_gcs
+    from swarm_follow.gcs.app import GcsSettings, run_gcs
 
     check_positive("--spacing", spacing)
     check_positive("--takeoff-alt", takeoff_alt)
     check_positive("--max-speed", max_speed)
     try:
-        code = run_gcs(
-            connect or [], sim, forward or [], broadcast, log_dir, formation=formation, spacing_m=spacing,
-            takeoff_alt_m=takeoff_alt, key=load_key(key_file), formation_heading=formation_heading,
+        settings = opt.config_from(
+            GcsSettings, ctx.params, key=load_key(key_file),
             formation_turn_rate_deg_s=parse_turn_rate(formation_turn_rate), follower_max_speed_h_m_s=max_speed,
         )  # fmt: skip
+        code = run_gcs(connect or [], sim, forward or [], broadcast, log_dir, settings)
     except ValueError as exc:
         fail(str(exc))
     raise typer.Exit(code)

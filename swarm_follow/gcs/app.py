@@ -507,39 +507,17 @@ def run_gcs(
     forward: list[str],
     broadcast: str | None,
     log_dir: Path | None,
-    *,
-    formation: str = "linear",
-    spacing_m: float = 50.0,
-    n_uavs: int | None = None,
-    master_sysid: int | None = None,
-    takeoff_alt_m: float = 10.0,
-    stale_after_s: float = 5.0,
-    key: bytes | None = None,
-    formation_heading: str = "master",
-    formation_turn_rate_deg_s: float | None = None,
-    follower_max_speed_h_m_s: float = 12.0,
+    settings: GcsSettings | None = None,
 ) -> int:
     """``swarm-follow gcs``: run the ground station until the operator quits; returns the exit code.
 
     ``connect``: connection strings, one per vehicle; or ``sim``: N vehicles of an embedded simulator in
     this process (in memory). ``forward``: ``udpout:``/``udpin:`` outputs relaying every vehicle's MAVLink
     both ways. ``broadcast``: the swarm's state-packet ``ADDR:PORT`` to show roles, slots, packet rates.
-    ``log_dir``: the run folder for ``gcs_events.log`` (``None``: a new ``runs/<UTC>_gcs/``). Bad input
+    ``log_dir``: the run folder for ``gcs_events.log`` (``None``: a new ``runs/<UTC>_gcs/``). ``settings``:
+    the formation, the broadcast key and the followers' frame options (``None``: the defaults). Bad input
     raises ``ValueError`` with one clear line.
     """
-    settings = GcsSettings(
-        formation=formation,
-        spacing_m=spacing_m,
-        n_uavs=n_uavs,
-        master_sysid=master_sysid,
-        takeoff_alt_m=takeoff_alt_m,
-        stale_after_s=stale_after_s,
-        amber_after_s=min(2.0, stale_after_s / 2.0),
-        key=key,
-        formation_heading=formation_heading,
-        formation_turn_rate_deg_s=formation_turn_rate_deg_s,
-        follower_max_speed_h_m_s=follower_max_speed_h_m_s,
-    )
     app = build_app(connect, sim, forward, broadcast, log_dir, settings=settings)
     with log_records_to(app):
         result = app.run()
