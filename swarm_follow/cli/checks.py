@@ -8,10 +8,7 @@ import math
 import os
 import stat
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
-
-if TYPE_CHECKING:
-    from swarm_follow.core.safety import SafetyConfig
+from typing import NoReturn
 
 EXIT_USAGE = 2
 MAX_CONTROL_RATE_HZ = 100.0
@@ -46,27 +43,6 @@ def parse_turn_rate(text: str) -> float | None:
 def check_positive(name: str, value: float) -> None:
     if not (math.isfinite(value) and value > 0):
         fail(f"{name} must be a positive number, got {value}")
-
-
-def build_safety_config(
-    min_separation: float,
-    altitude_floor: float,
-    fence_radius: float | None,
-    fence_max_alt: float | None,
-    max_speed: float,
-) -> SafetyConfig:
-    from swarm_follow.core.safety import SafetyConfig
-
-    try:
-        return SafetyConfig(
-            min_separation_m=min_separation,
-            altitude_floor_m=altitude_floor,
-            fence_radius_m=fence_radius,
-            fence_max_alt_m=fence_max_alt,
-            max_speed_h_m_s=max_speed,
-        )
-    except ValueError as exc:
-        fail(str(exc))
 
 
 def resolve_master_timeout(master_timeout: float | None, period: float, speedup: float = 1.0) -> float:

@@ -18,17 +18,20 @@ import inspect
 import typing
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 
 from swarm_follow.cli.checks import (
-    build_safety_config,
+    fail,
     load_law_params,
     parse_params,
     parse_turn_rate,
     resolve_master_timeout,
 )
+
+if TYPE_CHECKING:
+    from swarm_follow.core.safety import SafetyConfig
 
 T = TypeVar("T")
 
@@ -150,17 +153,20 @@ class FlightOptions:
     controller_params: LawParamsFile = None
     estimator_param: EstimatorParams = None
 
+    def safety(self) -> SafetyConfig:
+        """The safety limits these options set (the others keep their defaults)."""
+        from swarm_follow.core.safety import SafetyConfig
+
+        try:
+            return config_from(SafetyConfig, vars(self), max_speed_h_m_s=self.max_speed)
+        except ValueError as exc:
+            fail(str(exc))
+
     def parsed_fields(self, controller: str, period_s: float, speedup: float) -> dict[str, Any]:
         """The config fields of the options that are parsed or checked together, not copied (the others
         :func:`config_from` copies): one line ``swarm-follow: error: ...`` for a bad one."""
         return {
-            "safety": build_safety_config(
-                self.min_separation,
-                self.altitude_floor,
-                self.fence_radius,
-                self.fence_max_alt,
-                self.max_speed,
-            ),
+            "safety": self.safety(),
             "master_timeout_s": resolve_master_timeout(self.master_timeout, period_s, speedup),
             "controller_params": load_law_params(controller, self.controller_params, self.controller_param),
             "estimator_params": parse_params("--estimator-param", self.estimator_param),
