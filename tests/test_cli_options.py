@@ -21,7 +21,7 @@ from swarm_follow.nodes.follower_config import FollowerConfig
 from swarm_follow.nodes.master import MasterConfig
 
 
-def recorder(calls: list[tuple[Any, ...]], function: Callable[..., int]) -> Callable[..., int]:
+def recorder(calls: list[tuple[Any, ...]], function: Callable[..., Any]) -> Callable[..., int]:
     """A stand-in for ``function`` (what a command starts, of the same signature): it records its arguments
     (keyword ones as a last dict, if any) and returns exit code 0."""
 
@@ -161,3 +161,30 @@ def test_every_gcs_option_reaches_its_settings(monkeypatch: pytest.MonkeyPatch, 
                                    follower_max_speed_h_m_s=9.0)  # fmt: skip
     assert started == [(["tcp:127.0.0.1:5760"], None, ["udpout:127.0.0.1:14550"], "127.255.255.255:14650",
                          tmp_path, settings)]  # fmt: skip
+
+
+def test_every_tune_option_reaches_its_config(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from swarm_follow import tune
+
+    started: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(tune, "run_tune", recorder(started, tune.run_tune))
+    assert main(["tune", "--controller", "pid", "--trials", "7", "--executor", "ray", "--address", "auto",
+                 "--workers", "3", "--out", str(tmp_path), "--seed", "4", "--objective", "mix",
+                 "--weights", "rms=1,max=2", "--min-separation", "4", "--estimator", "cv",
+                 "--train-missions", "square", "--train-periods", "0.2", "--train-loss", "5,10",
+                 "--train-latency", "0.1", "--train-followers", "2", "--excerpt", "20",
+                 "--heldout-missions", "zigzag,rotation", "--heldout-periods", "1", "--heldout-loss", "30",
+                 "--heldout-latency", "0.2", "--heldout-followers", "3", "--train-spacing", "12",
+                 "--heldout-spacing", "18", "--parallel-trials", "2", "--flights-per-step", "3", "--no-prune",
+                 "--quiet"]) == 0  # fmt: skip
+    config = tune.TuneConfig(
+        controller="pid", estimator="cv", trials=7, seed=4,
+        objective=tune.Objective("mix", (("rms", 1.0), ("max", 2.0)), 4.0),
+        train_missions=("square",), train_periods_s=(0.2,), train_losses=(0.05, 0.1), train_latencies_s=(0.1,),
+        train_followers=2, excerpt_s=20.0, heldout_missions=("zigzag", "rotation"), heldout_periods_s=(1.0,),
+        heldout_losses=(0.3,), heldout_latencies_s=(0.2,), heldout_followers=3, train_spacing_m=12.0,
+        heldout_spacing_m=18.0, parallel_trials=2, flights_per_step=3, prune=False,
+    )  # fmt: skip
+    assert started == [
+        (config, tmp_path, {"executor": "ray", "workers": 3, "address": "auto", "quiet": True})
+    ]

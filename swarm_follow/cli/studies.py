@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from swarm_follow.cli import options as opt
 from swarm_follow.cli.app import app
 from swarm_follow.cli.checks import fail, parse_params
 
@@ -29,6 +30,7 @@ def bench(ctx: typer.Context) -> None:
 # ---------------------------------------------------------------------------------------------------- tune
 @app.command()
 def tune(
+    ctx: typer.Context,
     controller: Annotated[str, typer.Option(help="The law to tune (see `swarm-follow laws`).")] = "ffpid",
     trials: Annotated[int, typer.Option(help="Trials (parameter sets) in the study.")] = 50,
     executor: Annotated[str, typer.Option(help="Where flights run: local (processes) or ray.")] = "local",
@@ -91,28 +93,20 @@ def tune(
     from swarm_follow import tune as tune_module
 
     try:
-        axes = {
-            "train": (
-                bench_module._names(train_missions), bench_module._floats(train_periods),
-                bench_module._percentages(train_loss), bench_module._floats(train_latency),
-            ),
-            "heldout": (
-                bench_module._names(heldout_missions), bench_module._floats(heldout_periods),
-                bench_module._percentages(heldout_loss), bench_module._floats(heldout_latency),
-            ),
-        }  # fmt: skip
+        axes = {  # --train-loss 0,20 → train_losses (0.0, 0.2), ...
+            f"{split}_{field}": tuple(parse(ctx.params[f"{split}_{option}"]))
+            for split in ("train", "heldout")
+            for field, option, parse in (
+                ("missions", "missions", bench_module._names),
+                ("periods_s", "periods", bench_module._floats),
+                ("losses", "loss", bench_module._percentages),
+                ("latencies_s", "latency", bench_module._floats),
+            )
+        }
         weight_pairs = parse_params("--weights", [w for w in weights.split(",") if w.strip()])
-        cfg = tune_module.TuneConfig(
-            controller=controller, estimator=estimator, trials=trials, seed=seed,
+        cfg = opt.config_from(
+            tune_module.TuneConfig, ctx.params, **axes, prune=not no_prune,
             objective=tune_module.Objective(objective, tuple(weight_pairs.items()), min_separation),
-            train_missions=tuple(axes["train"][0]), train_periods_s=tuple(axes["train"][1]),
-            train_losses=tuple(axes["train"][2]), train_latencies_s=tuple(axes["train"][3]),
-            train_followers=train_followers, excerpt_s=excerpt,
-            heldout_missions=tuple(axes["heldout"][0]), heldout_periods_s=tuple(axes["heldout"][1]),
-            heldout_losses=tuple(axes["heldout"][2]), heldout_latencies_s=tuple(axes["heldout"][3]),
-            heldout_followers=heldout_followers, train_spacing_m=train_spacing, heldout_spacing_m=heldout_spacing,
-            parallel_trials=parallel_trials, flights_per_step=flights_per_step,
-            prune=not no_prune,
         )  # fmt: skip
         tune_module.run_tune(cfg, out, executor=executor, workers=workers, address=address, quiet=quiet)
     except (argparse.ArgumentTypeError, tune_module.TuneError, executors.ExecutorError) as exc:
