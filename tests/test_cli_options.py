@@ -188,3 +188,25 @@ def test_every_tune_option_reaches_its_config(monkeypatch: pytest.MonkeyPatch, t
     assert started == [
         (config, tmp_path, {"executor": "ray", "workers": 3, "address": "auto", "quiet": True})
     ]
+
+
+def test_the_option_defaults_are_the_configs_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The defaults stand in the commands' signatures and in the configs: they agree (but for the lost-master
+    timeout, which the commands resolve from the period)."""
+    from swarm_follow.gcs import app as gcs_app
+    from swarm_follow.nodes import process
+
+    started: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(runner, "run_realtime_swarm", recorder(started, runner.run_realtime_swarm))
+    monkeypatch.setattr(process, "run_node_process", recorder(started, process.run_node_process))
+    monkeypatch.setattr(gcs_app, "run_gcs", recorder(started, gcs_app.run_gcs))
+    assert main(["run"]) == 0
+    assert main(["node", "follower", "--connect", "tcp:127.0.0.1:5760", "--slot", "0", "--uavs", "2"]) == 0
+    assert main(["node", "master", "--connect", "tcp:127.0.0.1:5760"]) == 0
+    assert main(["gcs", "--sim", "2"]) == 0
+    (settings,), (_, _, follower), (_, _, master), gcs = started
+    assert dataclasses.replace(settings, master_timeout_s=None) == runner.RunSettings()
+    assert follower == FollowerConfig(slot_index=0, n_uavs=2, master_timeout_s=follower.master_timeout_s)
+    assert follower.master_timeout_s == runner.master_timeout_default_s(follower.publish_period_s)
+    assert master == MasterConfig()
+    assert gcs[-1] == gcs_app.GcsSettings()
