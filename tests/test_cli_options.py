@@ -210,3 +210,14 @@ def test_the_option_defaults_are_the_configs_defaults(monkeypatch: pytest.Monkey
     assert follower.master_timeout_s == runner.master_timeout_default_s(follower.publish_period_s)
     assert master == MasterConfig()
     assert gcs[-1] == gcs_app.GcsSettings()
+
+
+def test_config_from_copies_by_name_and_unit_and_refuses_a_field_it_lacks() -> None:
+    from swarm_follow.cli.options import config_from
+
+    options = {"spacing": 30.0, "ready_delay": 2.0, "formation": "circle", "unused": 1}
+    assert config_from(SafetyConfig, options, min_separation_m=3.0) == SafetyConfig(min_separation_m=3.0)
+    config = config_from(FollowerConfig, options, slot_index=0, n_uavs=2)
+    assert (config.spacing_m, config.formation, config.controller) == (30.0, "circle", "ffpid")
+    with pytest.raises(TypeError, match="has no field 'spacing'"):
+        config_from(FollowerConfig, options, slot_index=0, n_uavs=2, spacing=1.0)

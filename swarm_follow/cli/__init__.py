@@ -2,7 +2,9 @@
 
 One module per command group (:mod:`.run`, :mod:`.node`, :mod:`.sim` with ``sitl``, :mod:`.studies` with
 ``bench`` and ``tune``, :mod:`.tools` with ``report``, ``gcs``, ``formations`` and ``laws``); the options they
-share are declared once in :mod:`.options`, the input checks in :mod:`.checks`. Every bad input (an option out
+share are declared once in :mod:`.options` (each option's type and help, the groups of options several
+commands take, and :func:`~.options.config_from`, which copies options into a config by name), the input
+checks in :mod:`.checks`. Every bad input (an option out
 of range, a missing mission file, a bad connection string or key file) ends in one line
 ``swarm-follow: error: ...`` on stderr and exit code 2, with nothing started.
 """

@@ -227,7 +227,8 @@ def config_from(target: Callable[..., T], options: Mapping[str, Any], **given: A
     """``target`` (a config dataclass, or a function taking keyword arguments) called with what a command's
     ``options`` (``ctx.params``: option name → value) give: each field (parameter) takes ``given``'s value,
     else the option of its own name, else that of its name less its unit (:data:`UNITS`); a field with
-    neither keeps its default. ``given`` holds the fields a command parses or renames."""
+    neither keeps its default. ``given`` holds the fields a command parses or renames (an option to parse,
+    such as ``--formation-turn-rate auto``, must be given: its field's name would copy it raw)."""
     values: dict[str, Any] = {}
     for name in inspect.signature(target).parameters:
         unitless = next((name.removesuffix(u) for u in UNITS if name.endswith(u)), name)
