@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
-
-if TYPE_CHECKING:
-    from swarm_follow.core.safety import SafetyConfig
+from typing import NoReturn
 
 EXIT_USAGE = 2
 MAX_CONTROL_RATE_HZ = 100.0
@@ -19,6 +17,8 @@ companion computer's link carries far less."""
 
 KEY_FILE_ENV = "SWARM_FOLLOW_KEY_FILE"
 """Environment variable naming the pre-shared key file when ``--key-file`` is not given."""
+MAX_KEY_FILE_BYTES = 4096
+"""A key file larger than this (4 KiB) is refused."""
 
 
 class CliError(Exception):
@@ -43,27 +43,6 @@ def parse_turn_rate(text: str) -> float | None:
 def check_positive(name: str, value: float) -> None:
     if not (math.isfinite(value) and value > 0):
         fail(f"{name} must be a positive number, got {value}")
-
-
-def build_safety_config(
-    min_separation: float,
-    altitude_floor: float,
-    fence_radius: float | None,
-    fence_max_alt: float | None,
-    max_speed: float,
-) -> SafetyConfig:
-    from swarm_follow.core.safety import SafetyConfig
-
-    try:
-        return SafetyConfig(
-            min_separation_m=min_separation,
-            altitude_floor_m=altitude_floor,
-            fence_radius_m=fence_radius,
-            fence_max_alt_m=fence_max_alt,
-            max_speed_h_m_s=max_speed,
-        )
-    except ValueError as exc:
-        fail(str(exc))
 
 
 def resolve_master_timeout(master_timeout: float | None, period: float, speedup: float = 1.0) -> float:
@@ -111,15 +90,43 @@ def key_file_path(key_file: Path | None) -> Path | None:
 
 
 def load_key(key_file: Path | None) -> bytes | None:
+    """The key of ``--key-file`` (or ``$SWARM_FOLLOW_KEY_FILE``); None without either."""
     key_file = key_file_path(key_file)
     if key_file is None:
         return None
-    from swarm_follow.core import wire
+    from swarm_follow.core.wire import KeyFileError
 
     try:
-        return wire.load_key(key_file)
-    except (OSError, ValueError) as exc:
+        return read_key_file(key_file)
+    except KeyFileError as exc:
         fail(f"key file {key_file}: {exc}")
+
+
+def read_key_file(path: str | os.PathLike[str]) -> bytes:
+    """The key a shared key file holds (:func:`swarm_follow.core.wire.key_from_bytes`: hex or raw, ≥ 16 bytes).
+
+    Raises :class:`~swarm_follow.core.wire.KeyFileError` for a missing/unreadable file, anything but a
+    regular file (a FIFO would block, ``/dev/zero`` never end), a file over :data:`MAX_KEY_FILE_BYTES` or a
+    key too short.
+    """
+    from swarm_follow.core.wire import KeyFileError, key_from_bytes
+
+    name = os.fspath(path)
+    try:
+        info = os.stat(path)
+        if not stat.S_ISREG(info.st_mode):
+            raise KeyFileError(f"key file {name!r} is not a regular file")
+        if info.st_size > MAX_KEY_FILE_BYTES:
+            raise KeyFileError(
+                f"key file {name!r} is {info.st_size} bytes; at most {MAX_KEY_FILE_BYTES} allowed"
+            )
+        with open(path, "rb") as handle:
+            raw = handle.read(MAX_KEY_FILE_BYTES + 1)
+    except OSError as exc:
+        raise KeyFileError(f"cannot read key file {name!r}: {exc.strerror or exc}") from None
+    if len(raw) > MAX_KEY_FILE_BYTES:  # grew after the stat
+        raise KeyFileError(f"key file {name!r} is over {MAX_KEY_FILE_BYTES} bytes")
+    return key_from_bytes(raw, f"key file {name!r}")
 
 
 def key_notice(key: bytes | None, broadcast: str, insecure: bool, command: str) -> str | None:
