@@ -157,7 +157,7 @@ class SimCopter(ModeMachine):
         if m == CopterMode.RTL:
             return self._rtl_targets(speed_h, speed_up, speed_dn)
         if m == CopterMode.AUTO:
-            return self._auto_targets(speed_h, speed_up, speed_dn)
+            return self._auto_targets(speed_h, speed_up, speed_dn, dt_s)
         if m == CopterMode.ALT_HOLD:
             return None, (0.0, 0.0, 0.0), zero, math.inf, speed_up, speed_dn
         # STABILIZE (no RC: throttle at minimum): level attitude, controlled descent

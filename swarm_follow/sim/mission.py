@@ -18,6 +18,7 @@ from swarm_follow.sim.mission_items import (
     MissionItem,
 )
 from swarm_follow.sim.mode_targets import NavigationModes
+from swarm_follow.sim.scurve import WaypointLeg, corner_begins
 from swarm_follow.sim.state import (
     SEVERITY_INFO,
     SEVERITY_WARNING,
@@ -74,7 +75,7 @@ class AutoMission(NavigationModes):
             return self.origin_alt_m - alt_m
         return self.home_ned_m[2] - alt_m
 
-    def _auto_targets(self, speed_h: float, speed_up: float, speed_dn: float) -> ModeTargets:
+    def _auto_targets(self, speed_h: float, speed_up: float, speed_dn: float, dt_s: float) -> ModeTargets:
         zero = (0.0, 0.0, 0.0)
         hold = (tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn)
         for _ in range(len(self.mission) + 1):  # skip DO and unsupported items within one step
@@ -95,7 +96,7 @@ class AutoMission(NavigationModes):
                 self._text(SEVERITY_WARNING, f"Skipping invalid cmd #{item.seq}")
                 self._advance_mission(reached=False)
                 continue
-            return self._auto_nav(item, speed_h, speed_up, speed_dn)
+            return self._auto_nav(item, speed_h, speed_up, speed_dn, dt_s)
         return hold  # type: ignore[return-value]
 
     def _advance_mission(self, reached: bool) -> None:
@@ -114,7 +115,9 @@ class AutoMission(NavigationModes):
             return
         self._set_mission_current(nxt)
 
-    def _auto_nav(self, item: MissionItem, speed_h: float, speed_up: float, speed_dn: float) -> ModeTargets:
+    def _auto_nav(
+        self, item: MissionItem, speed_h: float, speed_up: float, speed_dn: float, dt_s: float
+    ) -> ModeTargets:
         zero = (0.0, 0.0, 0.0)
         if not self._auto_item_started:
             self._auto_item_started = True
@@ -136,6 +139,9 @@ class AutoMission(NavigationModes):
                 )
             target = self.mission_item_ned(item)
             self._auto_target = target if target is not None else (self.pos[0], self.pos[1], self.pos[2])
+            carried = self._wp_next_leg
+            if carried is None or carried.destination != self._auto_target:
+                self._wp_leg = self._wp_next_leg = None  # a new leg from here, not a blended corner
         target = self._auto_target
         cmd = item.command
         if self.landed and cmd != CMD_NAV_TAKEOFF:
@@ -162,7 +168,9 @@ class AutoMission(NavigationModes):
                 )
             self._rtl_stage = "land"
             return self._land_targets(speed_h, (target[0], target[1]))
-        # waypoint / loiter
+        if cmd == CMD_NAV_WAYPOINT:
+            return self._waypoint_targets(item, target, speed_h, speed_up, speed_dn, dt_s)
+        # loiter
         radius_m = max(self._p("WPNAV_RADIUS") / 100.0, 0.05)
         dist3 = math.dist(self.pos, target)
         if self._auto_hold_until_s is None and dist3 <= radius_m:
@@ -171,3 +179,114 @@ class AutoMission(NavigationModes):
         if self._auto_hold_until_s is not None and self.time_s >= self._auto_hold_until_s:
             self._advance_mission(reached=True)
         return target, zero, zero, speed_h, speed_up, speed_dn
+
+    def _plan_leg(
+        self,
+        origin: tuple[float, float, float],
+        destination: tuple[float, float, float],
+        speed_h: float,
+        speed_up: float,
+        speed_dn: float,
+    ) -> WaypointLeg:
+        return WaypointLeg.plan(
+            origin,
+            destination,
+            self._wp_clock_s,
+            jerk_m_s3=self._p("WPNAV_JERK"),
+            accel_h_m_s2=self._p("WPNAV_ACCEL") / 100.0,
+            accel_z_m_s2=self._p("WPNAV_ACCEL_Z") / 100.0,
+            speed_h_m_s=speed_h,
+            speed_up_m_s=speed_up,
+            speed_down_m_s=speed_dn,
+        )
+
+    def _advance_track_clock(self, dt_s: float) -> float:
+        """Advance the legs' clock by ``dt_s`` times AC_WPNav's track time scale: 0.05 plus the copter's
+        speed along its target velocity, less PSC_POSXY_P times the position error along it, over the target
+        speed, within [0, 1], filtered with the time constant WPNAV_ACCEL / WPNAV_JERK (cm/s² × 0.01 / m/s³).
+        A copter that cannot keep up with the leg (drag, tilt limit) slows the leg down instead of letting
+        its target run away and the position loop ask for more than the leg's speed."""
+        tvel = self._traj_vel
+        target_speed = math.sqrt(tvel[0] ** 2 + tvel[1] ** 2 + tvel[2] ** 2)
+        scale = 1.0
+        if target_speed > 1e-6:
+            unit = (tvel[0] / target_speed, tvel[1] / target_speed, tvel[2] / target_speed)
+            error = sum((self._traj_pos[i] - self.pos[i]) * unit[i] for i in range(3))
+            along = sum(self.vel[i] * unit[i] for i in range(3))
+            scale = 0.05 + (along - self._p("PSC_POSXY_P") * error) / target_speed
+            scale = min(max(scale, 0.0), 1.0)
+        jerk = self._p("WPNAV_JERK")
+        tc_s = 0.01 * self._p("WPNAV_ACCEL") / jerk if jerk > 0 else 1.0
+        self._wp_time_scale += (scale - self._wp_time_scale) * min(dt_s / max(tc_s, 1e-3), 1.0)
+        self._wp_clock_s += dt_s * self._wp_time_scale
+        return self._wp_clock_s
+
+    def _next_waypoint(self) -> tuple[float, float, float] | None:
+        """The destination of the next item when it is a waypoint (a fast waypoint's next leg)."""
+        nxt = self.mission_current + 1
+        if nxt >= len(self.mission) or self.mission[nxt].command != CMD_NAV_WAYPOINT:
+            return None
+        return self.mission_item_ned(self.mission[nxt])
+
+    def _waypoint_targets(
+        self,
+        item: MissionItem,
+        target: tuple[float, float, float],
+        speed_h: float,
+        speed_up: float,
+        speed_dn: float,
+        dt_s: float,
+    ) -> ModeTargets:
+        """NAV_WAYPOINT as AC_WPNav flies it: an S-curve leg (WPNAV_JERK, WPNAV_ACCEL, the navigation speed)
+        to the waypoint, from the previous waypoint or the stopping point. At a fast waypoint (no hold time,
+        the next item a waypoint) the next leg begins while this one decelerates, where the blended turn
+        stays within WPNAV_RADIUS and WPNAV_ACCEL_C (:func:`corner_begins`), and this leg is done halfway
+        through the turn; otherwise the leg ends at rest on the waypoint, which is held for param1 s.
+
+        The legs run on the track clock (:meth:`_advance_track_clock`), which slows where the copter falls
+        behind its target, as AC_WPNav's ``track_dt_scalar`` does, and their targets are the position
+        controller's trajectory as they are (``set_pos_vel_accel``), not shaped again."""
+        leg = self._wp_leg
+        if leg is None or leg.destination != target:
+            carried = self._wp_next_leg
+            if carried is not None and carried.destination == target:
+                leg = carried
+            else:
+                self._wp_clock_s, self._wp_time_scale = 0.0, 1.0
+                leg = self._plan_leg(self._hold_pos, target, speed_h, speed_up, speed_dn)
+            self._wp_leg, self._wp_next_leg = leg, None
+        now = self._advance_track_clock(dt_s)
+        d1, v1, a1 = leg.along(leg.elapsed_s(now))
+        pos = [leg.origin[i] + d1[i] for i in range(3)]
+        vel, acc = list(v1), list(a1)
+        following = self._wp_next_leg
+        if following is None and item.param1 <= 0.0 and not leg.finished(now):
+            destination = self._next_waypoint()
+            if destination is not None:
+                candidate = self._plan_leg(target, destination, speed_h, speed_up, speed_dn)
+                accel_c = self._p("WPNAV_ACCEL_C") / 100.0
+                if corner_begins(
+                    leg,
+                    candidate,
+                    now,
+                    radius_m=max(self._p("WPNAV_RADIUS") / 100.0, 0.05),
+                    accel_corner_m_s2=accel_c if accel_c > 0 else 2.0 * self._p("WPNAV_ACCEL") / 100.0,
+                    accel_z_m_s2=self._p("WPNAV_ACCEL_Z") / 100.0,
+                ):
+                    following = self._wp_next_leg = candidate
+        if following is not None:
+            d2, v2, a2 = following.along(following.elapsed_s(now))
+            for i in range(3):
+                pos[i] += d2[i]
+                vel[i] += v2[i]
+                acc[i] += a2[i]
+            if following.elapsed_s(now) >= leg.remaining_s(now):  # halfway through the turn
+                self._advance_mission(reached=True)
+        elif leg.finished(now):
+            if self._auto_hold_until_s is None:
+                self._auto_hold_until_s = self.time_s + max(item.param1, 0.0)
+            if self.time_s >= self._auto_hold_until_s:
+                self._wp_leg = None
+                self._advance_mission(reached=True)
+        self._set_trajectory(pos, vel, acc)
+        return tuple(pos), tuple(vel), tuple(acc), speed_h, speed_up, speed_dn  # type: ignore[return-value]

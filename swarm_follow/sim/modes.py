@@ -90,6 +90,7 @@ class ModeMachine(AutoMission):
             self._auto_done = False
             self._auto_item_started = False
             self._auto_hold_until_s = None
+            self._wp_leg = self._wp_next_leg = None
             if self.mission_current < 1:
                 self._set_mission_current(1)
         self._hold_pos = self._stopping_point()

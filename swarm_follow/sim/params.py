@@ -74,6 +74,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "SIM_SPEEDUP": (1, ParamType.REAL32),
     "SIM_YAW_TILT": (1, ParamType.INT8),
     "WPNAV_ACCEL": (250, ParamType.REAL32),
+    "WPNAV_ACCEL_C": (0, ParamType.REAL32),
     "WPNAV_ACCEL_Z": (100, ParamType.REAL32),
     "WPNAV_JERK": (1, ParamType.REAL32),
     "WPNAV_RADIUS": (200, ParamType.REAL32),

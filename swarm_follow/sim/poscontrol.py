@@ -45,6 +45,14 @@ class PositionControl(Airframe):
         self._traj_vel = list(self.vel)
         self._traj_acc = list(self.acc_thrust)
 
+    def _set_trajectory(self, pos: list[float], vel: list[float], acc: list[float]) -> None:
+        """AC_PosControl's ``set_pos_vel_accel``: the trajectory is these targets as they are, not shaped
+        towards them (AC_WPNav hands its S-curve's position, velocity and acceleration over this way; the
+        shaper's step that follows only carries them on along the same curve)."""
+        self._traj_pos[:] = pos
+        self._traj_vel[:] = vel
+        self._traj_acc[:] = acc
+
     def _nav_speed_m_s(self) -> float:
         if self.speed_override_m_s is not None:
             return self.speed_override_m_s

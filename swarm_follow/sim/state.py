@@ -13,7 +13,7 @@ import numpy as np
 from swarm_follow.core.geo import LocalFrame
 from swarm_follow.sim import follow as ap_follow
 from swarm_follow.sim.mission_items import MissionItem
-from swarm_follow.sim.scurve import StraightSCurve
+from swarm_follow.sim.scurve import StraightSCurve, WaypointLeg
 from swarm_follow.sim.tilt_yaw import TiltYawDisturbance
 
 ModeTargets = tuple[
@@ -202,6 +202,13 @@ class CopterState:
         self._auto_item_started = False
         self._auto_hold_until_s: float | None = None
         self._auto_done = False
+        self._wp_leg: WaypointLeg | None = None
+        """The mission leg being flown (an S-curve from the last waypoint or the stopping point)."""
+        self._wp_next_leg: WaypointLeg | None = None
+        """The next leg, once it has begun blending into this one at a fast waypoint."""
+        self._wp_clock_s = 0.0
+        """The legs' own clock: simulation time scaled by the track time scale (AC_WPNav)."""
+        self._wp_time_scale = 1.0
         self._gps_err = [0.0, 0.0, 0.0]
         self._gust = [0.0, 0.0, 0.0]
         self._fence_breached = False
