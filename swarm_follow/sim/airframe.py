@@ -11,8 +11,9 @@ from swarm_follow.sim.state import CopterMode, CopterState, wrap_pi
 GRAVITY_M_S2 = 9.80665
 DRAG_MOMENTUM_PER_S = 0.241
 """Linear (rotor momentum) drag, m/s² per m/s of airspeed: SITL's default multicopter frame at hover."""
-DRAG_QUADRATIC_PER_M = 0.0336
-"""Quadratic (body) drag, m/s² per (m/s)²: SITL's default frame (``docs/design/simulator.md``, "Drag")."""
+DRAG_QUADRATIC_PER_M = 0.0321
+"""Quadratic (body) drag, m/s² per (m/s)²: fitted to the top speed of SITL's default frame, 10.0–10.1 m/s at ANGLE_MAX
+30° (``docs/design/simulator.md``, "Drag")."""
 _THRUST_LAG_Z_S = 0.05
 
 
