@@ -3,9 +3,9 @@ before the formation forms, a formation frame every follower flies, safe swings,
 
 The minimum-time bound for a rigid 90° turn quoted below: the outermost slot (R from the master) flies the
 arc πR/2 from rest to rest; at the fastest the follower can fly, v, and ArduCopter's GUIDED acceleration
-WPNAV_ACCEL a (2.5 m/s²) that takes at least πR/(2v) + v/a. v is the airframe's top speed, 9.9 m/s (SITL's
-default frame drag at ANGLE_MAX 30°, which the simulator models), under the 12 m/s command cap: 19.8 s at
-R = 100 m (17.9 s if the copter could fly the 12 m/s cap).
+WPNAV_ACCEL a (2.5 m/s²) that takes at least πR/(2v) + v/a. v is the airframe's top speed, 10.05 m/s (SITL's
+default frame at ANGLE_MAX 30° saturates at 10.0–10.1 m/s; the simulator's drag is fitted to it), under the
+12 m/s command cap: 19.6 s at R = 100 m (17.9 s if the copter could fly the 12 m/s cap).
 """
 
 from __future__ import annotations
@@ -120,11 +120,11 @@ def test_every_yaw_step_swings_the_formation_safely(
 
 def test_the_re_form_time_after_a_90_degree_yaw_is_near_the_minimum_time_bound(tmp_path: Path) -> None:
     """3 followers at 50 m (outermost slot 100 m out): the swarm is back within 1 m of its slots, the turn
-    done, within 2 s of the 19.8 s bound (module docstring; measured 21.5 s); ungoverned, the slots swing
+    done, within 2 s of the 19.6 s bound (module docstring; measured 21.5 s); ungoverned, the slots swing
     at once and the followers are tens of metres out of them."""
     result = _fly(_step(tmp_path, 90.0), 3)
     (turn,) = _check_swing(result, 5.0)
-    top_speed_m_s, accel_m_s2 = 9.9, 2.5
+    top_speed_m_s, accel_m_s2 = 10.05, 2.5
     bound_s = math.pi * 100.0 / (2 * top_speed_m_s) + top_speed_m_s / accel_m_s2
     assert bound_s <= turn["reform_s"] <= bound_s + 2.0, turn
     ungoverned = _fly(_step(tmp_path, 90.0), 3, formation_turn_rate_deg_s=math.inf)

@@ -56,9 +56,12 @@ MIN_ACCEL_SHARE = 0.1
 """The angular acceleration limit never falls below this share of the accel budget (the frame always turns,
 slowly, whatever the master does)."""
 MIN_RATE_SHARE = 0.05
-"""The rate limit never falls below this share of the hover rate limit. A master flying at the speed budget
+"""Beyond the speed budget the rate limit is this share of what the followers' speed cap leaves above the
+master's speed (the outermost slot's distance turning it into a rate). A master flying at the speed budget
 leaves nothing for the rotation: the formation then turns (almost) only where the master slows, as it does
-at an AUTO corner, rather than asking its outer slots for more speed than they have."""
+at an AUTO corner, rather than asking its outer slots for more speed than they have; a master at the cap
+(ArduCopter's AUTO legs at WPNAV_SPEED fly at what the followers' airframe sustains) stops it altogether,
+where a fixed floor went on adding its few tenths of m/s to one side of the formation for the whole leg."""
 
 
 class FrameError(ValueError):
@@ -89,10 +92,11 @@ class TurnLimits:
     """An explicit rate limit (``--formation-turn-rate``) on top of the derived one."""
 
     def max_rate_rad_s(self, master_speed_m_s: float) -> float:
-        """Rate limit at this master ground speed: what the speed budget leaves for the rotation."""
-        hover = self.speed_budget_m_s / self.outer_radius_m
+        """Rate limit at this master ground speed: what the speed budget leaves for the rotation, and beyond
+        the budget :data:`MIN_RATE_SHARE` of what the speed cap leaves."""
         left = (self.speed_budget_m_s - master_speed_m_s) / self.outer_radius_m
-        return min(self.max_rate_cap_rad_s, max(MIN_RATE_SHARE * hover, left))
+        cap_left = max(self.speed_budget_m_s / SPEED_SHARE - master_speed_m_s, 0.0) / self.outer_radius_m
+        return min(self.max_rate_cap_rad_s, max(MIN_RATE_SHARE * cap_left, left))
 
     def max_accel_rad_s2(self, rate_rad_s: float, master_accel_m_s2: float = 0.0) -> float:
         """Angular acceleration limit: the tangential share of the accel budget that the master's own

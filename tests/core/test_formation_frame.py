@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from swarm_follow.core.formation_frame import (
+    SPEED_SHARE,
     FormationFrame,
     FrameError,
     TurnLimits,
@@ -50,7 +51,13 @@ def test_a_heading_step_turns_within_the_derived_rate_and_acceleration() -> None
 def test_the_rate_limit_leaves_room_for_the_masters_own_speed() -> None:
     hover = LIMITS.max_rate_rad_s(0.0)
     assert LIMITS.max_rate_rad_s(4.0) == pytest.approx((LIMITS.speed_budget_m_s - 4.0) / R_M)
-    assert LIMITS.max_rate_rad_s(50.0) == pytest.approx(0.05 * hover)  # floor: never frozen for good
+    # Beyond the speed budget a floor keeps the frame turning slowly, on a share of what the followers'
+    # command cap leaves above the master: none once the master flies at the cap (any rotation would then
+    # ask one side of the formation for more than the followers' cap).
+    cap_m_s = LIMITS.speed_budget_m_s / SPEED_SHARE
+    assert LIMITS.max_rate_rad_s(10.0) == pytest.approx(0.05 * (cap_m_s - 10.0) / R_M)
+    assert LIMITS.max_rate_rad_s(10.0) < 0.05 * hover
+    assert LIMITS.max_rate_rad_s(cap_m_s) == 0.0 and LIMITS.max_rate_rad_s(50.0) == 0.0
     frame = FormationFrame("master", LIMITS)
     states = fly(frame, lambda t: 0.0 if t < 1.0 else math.pi, 30.0, vel=(5.0, 0.0))
     assert max(abs(s.rate_rad_s) for s in states) * R_M + 5.0 <= LIMITS.speed_budget_m_s + 1e-9
