@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from swarm_follow.core.geo import wrap_pi_mod
+from swarm_follow.core.geo import wrap_pi
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -144,13 +144,13 @@ class PilotTrack:
         if not math.isfinite(t):
             raise ValueError(f"command_at: t_s must be finite, got {t_s!r}")
         if t > self.duration_s:
-            return 0.0, 0.0, 0.0, wrap_pi_mod(math.radians(float(self.yaw_deg[-1])))
+            return 0.0, 0.0, 0.0, wrap_pi(math.radians(float(self.yaw_deg[-1])))
         ts = self.time_s
         vn = float(np.interp(t, ts, self.vel_ned_m_s[:, 0]))
         ve = float(np.interp(t, ts, self.vel_ned_m_s[:, 1]))
         vd = float(np.interp(t, ts, self.vel_ned_m_s[:, 2]))
         yaw = float(np.interp(t, ts, self.yaw_deg))
-        return vn, ve, vd, wrap_pi_mod(math.radians(yaw))
+        return vn, ve, vd, wrap_pi(math.radians(yaw))
 
     def predicted_track(
         self, dt_s: float = 0.1, start_ned_m: Sequence[float] = (0.0, 0.0, 0.0)
@@ -171,7 +171,7 @@ class PilotTrack:
         pos = np.vstack([np.zeros((1, 3)), np.cumsum(steps, axis=0)]) + np.asarray(start_ned_m, dtype=float)
         idx = np.searchsorted(fine, grid)
         yaw_deg = np.interp(grid, self.time_s, self.yaw_deg)
-        yaw_rad = wrap_pi_mod(np.radians(yaw_deg))
+        yaw_rad = wrap_pi(np.radians(yaw_deg))
         return PredictedTrack(grid, pos[idx], yaw_rad)
 
 

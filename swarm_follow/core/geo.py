@@ -36,8 +36,8 @@ as every caller does the same, only scales horizontal distances by h/R (≈ 8 cm
 
 Angles
 ------
-Compass convention throughout: 0 = north, π/2 = east, clockwise positive. :func:`wrap_pi` maps to (−π, π],
-:func:`wrap_2pi` to [0, 2π). :func:`distance_m` is the **haversine** great-circle distance on the mean
+Compass convention throughout: 0 = north, π/2 = east, clockwise positive. :func:`wrap_pi` maps to [−π, π)
+(the one ±π convention of the project: +π becomes −π), :func:`wrap_2pi` to [0, 2π). :func:`distance_m` is the **haversine** great-circle distance on the mean
 sphere (R = 6 371 008.8 m): fast, robust at all separations, within 0.5 % of the WGS84 geodesic. Use a
 :class:`LocalFrame` when millimetres matter.
 
@@ -89,7 +89,6 @@ __all__ = [
     "track_rad",
     "wrap_2pi",
     "wrap_pi",
-    "wrap_pi_mod",
 ]
 
 WGS84_A_M = 6_378_137.0
@@ -342,29 +341,17 @@ def wrap_pi(angle_rad: float) -> float: ...
 @overload
 def wrap_pi(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]: ...
 def wrap_pi(angle_rad: Any) -> Any:
-    """Wrap an angle to (−π, π]: +π included, −π maps to +π. Validated (a non-finite angle raises);
-    :func:`wrap_pi_mod` is the other convention, [−π, π)."""
-    scalar = _is_scalar(angle_rad)
-    a = _as_array("angle_rad", angle_rad)
-    wrapped = np.remainder(a + math.pi, _TWO_PI) - math.pi  # [−π, π) up to rounding
-    wrapped = np.where(wrapped <= -math.pi, wrapped + _TWO_PI, wrapped)
-    wrapped = np.where(wrapped > math.pi, math.pi, wrapped)
-    return _out(wrapped, scalar)
+    """Wrap an angle to [−π, π): −π included, +π maps to −π. The project's one ±π convention.
 
-
-@overload
-def wrap_pi_mod(angle_rad: float) -> float: ...
-@overload
-def wrap_pi_mod(angle_rad: NDArray[np.float64]) -> NDArray[np.float64]: ...
-def wrap_pi_mod(angle_rad: Any) -> Any:
-    """Wrap an angle to [−π, π) as ``(a + π) mod 2π − π`` does: −π included, +π maps to −π.
-
-    Not validated (NaN stays NaN), and as cheap as the expression for a float: the estimators' and the
-    pilot tracks' convention. :func:`wrap_pi` is the other one, (−π, π].
+    ``(a + π) mod 2π − π``, with its one rounding case folded: an angle a hair below −π (mod 2π) makes the
+    remainder round up to 2π, i.e. +π, which is returned as −π. Not validated (NaN stays NaN), and about as
+    cheap as the expression for a float: the estimators wrap every packet's heading.
     """
     if isinstance(angle_rad, np.ndarray):
-        return np.remainder(angle_rad + math.pi, _TWO_PI) - math.pi
-    return (angle_rad + math.pi) % _TWO_PI - math.pi
+        wrapped = np.remainder(angle_rad + math.pi, _TWO_PI) - math.pi
+        return np.where(wrapped >= math.pi, -math.pi, wrapped)
+    wrapped = (angle_rad + math.pi) % _TWO_PI - math.pi
+    return -math.pi if wrapped >= math.pi else wrapped
 
 
 @overload
@@ -386,7 +373,8 @@ def angle_diff_rad(a_rad: float, b_rad: float) -> float: ...  # type: ignore[ove
 @overload
 def angle_diff_rad(a_rad: FloatOrArray, b_rad: FloatOrArray) -> NDArray[np.float64]: ...
 def angle_diff_rad(a_rad: Any, b_rad: Any) -> Any:
-    """Signed smallest rotation from ``b`` to ``a``: ``wrap_pi(a − b)``, in (−π, π]."""
+    """Signed smallest rotation from ``b`` to ``a``: ``wrap_pi(a − b)``, in [−π, π) (half a turn is −π).
+    Validated: a non-finite angle raises :class:`GeoError`."""
     scalar = _is_scalar(a_rad, b_rad)
     diff = _as_array("a_rad", a_rad) - _as_array("b_rad", b_rad)
     return _out(np.asarray(wrap_pi(diff)), scalar)

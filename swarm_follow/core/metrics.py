@@ -59,7 +59,7 @@ from typing import TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-from swarm_follow.core.geo import wrap_pi_mod
+from swarm_follow.core.geo import wrap_pi
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 BoolArray: TypeAlias = npt.NDArray[np.bool_]
@@ -114,7 +114,7 @@ def interpolate_pose(
     for i in range(3):
         out_p[inside, i] = np.interp(ai, t, p[:, i])
     hu = np.unwrap(h)
-    out_h[inside] = wrap_pi_mod(np.interp(ai, t, hu))
+    out_h[inside] = wrap_pi(np.interp(ai, t, hu))
     return out_p, out_h
 
 

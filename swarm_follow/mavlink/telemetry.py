@@ -12,7 +12,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow.core.geo import GeoError, euler_yaw_rate_rad_s, wrap_pi_mod
+from swarm_follow.core.geo import GeoError, euler_yaw_rate_rad_s, wrap_pi
 from swarm_follow.mavlink.link import MavlinkLink
 
 COPTER_MODES: dict[str, int] = {
@@ -118,7 +118,7 @@ class HeadingRateFilter:
             if dt_s > self.max_gap_s:
                 self.rate_rad_s = None
             else:
-                delta = wrap_pi_mod(heading_rad - self._last[1])
+                delta = wrap_pi(heading_rad - self._last[1])
                 raw = delta / dt_s
                 if self.rate_rad_s is None:
                     self.rate_rad_s = raw

@@ -28,7 +28,6 @@ from swarm_follow.core.geo import (
     track_rad,
     wrap_2pi,
     wrap_pi,
-    wrap_pi_mod,
 )
 
 UPV_LAT_DEG = 39.4825
@@ -251,7 +250,7 @@ def test_invalid_input_raises_geo_error() -> None:
     with pytest.raises(GeoError):
         distance_m(0.0, 0.0, -91.0, 0.0)
     with pytest.raises(GeoError):
-        wrap_pi(float("nan"))
+        angle_diff_rad(float("nan"), 0.0)
     assert issubclass(GeoError, ValueError)
 
 
@@ -285,26 +284,26 @@ def test_bearings() -> None:
     assert 280.0 < math.degrees(bearing_rad(51.5, -0.13, 40.7, -74.0)) < 290.0
 
 
-def test_wrap_pi() -> None:
+def test_wrap_pi_is_the_one_convention_minus_pi_kept_plus_pi_folded() -> None:
     assert wrap_pi(0.0) == 0.0
-    assert wrap_pi(math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(-math.pi) == pytest.approx(math.pi)  # (−π, π]: −π maps to +π
-    assert wrap_pi(3 * math.pi) == pytest.approx(math.pi)
+    assert wrap_pi(-math.pi) == -math.pi  # [−π, π): −π is kept, +π maps to −π
+    assert wrap_pi(math.pi) == -math.pi
+    assert wrap_pi(3 * math.pi) == -math.pi
     assert wrap_pi(1.5 * math.pi) == pytest.approx(-0.5 * math.pi)
     assert wrap_pi(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
-    arr = wrap_pi(np.array([-math.pi, 0.1, 4.0]))
-    assert arr == pytest.approx([math.pi, 0.1, 4.0 - 2 * math.pi])
-
-
-def test_wrap_pi_mod_is_the_other_convention() -> None:
-    assert wrap_pi_mod(-math.pi) == -math.pi  # [−π, π): −π is kept, +π maps to −π
-    assert wrap_pi_mod(math.pi) == pytest.approx(-math.pi)
-    assert wrap_pi_mod(1.5 * math.pi) == pytest.approx(-0.5 * math.pi)
-    for a in (-7.0, -1.0, 0.0, 0.3, 3.3, 12.0):  # the same float as the expression it names
-        assert wrap_pi_mod(a) == (a + math.pi) % (2.0 * math.pi) - math.pi
-    arr = np.array([-7.0, math.pi, 0.1])
-    assert np.array_equal(wrap_pi_mod(arr), (arr + math.pi) % (2.0 * math.pi) - math.pi)
-    assert math.isnan(wrap_pi_mod(math.nan))
+    # a hair below −π: (a + π) mod 2π rounds up to 2π, the expression gives +π; folded to −π
+    below = math.nextafter(-math.pi, -math.inf)
+    assert (below + math.pi) % (2.0 * math.pi) - math.pi == math.pi
+    assert wrap_pi(below) == -math.pi
+    assert wrap_pi(np.array([below]))[0] == -math.pi
+    for a in (-7.0, -1.0, 0.0, 0.3, 3.3, 12.0):  # elsewhere the same float as the expression
+        assert wrap_pi(a) == (a + math.pi) % (2.0 * math.pi) - math.pi
+    arr = np.array([-7.0, math.pi, 0.1, -math.pi, 4.0])
+    out = wrap_pi(arr)
+    assert out[1] == out[3] == -math.pi
+    assert np.array_equal(out[[0, 2, 4]], (arr[[0, 2, 4]] + math.pi) % (2.0 * math.pi) - math.pi)
+    assert math.isnan(wrap_pi(math.nan))  # not validated: NaN stays NaN
+    assert np.isnan(wrap_pi(np.array([math.nan, 0.0]))[0])
 
 
 def test_wrap_2pi() -> None:
@@ -318,7 +317,7 @@ def test_wrap_2pi() -> None:
 @given(st.floats(-1e6, 1e6))
 def test_wrap_ranges(angle_rad: float) -> None:
     w = wrap_pi(angle_rad)
-    assert -math.pi < w <= math.pi
+    assert -math.pi <= w < math.pi
     assert math.cos(w) == pytest.approx(math.cos(angle_rad), abs=1e-9)
     assert math.sin(w) == pytest.approx(math.sin(angle_rad), abs=1e-9)
     w2 = wrap_2pi(angle_rad)
@@ -329,7 +328,8 @@ def test_wrap_ranges(angle_rad: float) -> None:
 def test_angle_diff() -> None:
     assert angle_diff_rad(math.radians(10), math.radians(350)) == pytest.approx(math.radians(20))
     assert angle_diff_rad(math.radians(350), math.radians(10)) == pytest.approx(math.radians(-20))
-    assert angle_diff_rad(0.0, math.pi) == pytest.approx(math.pi)
+    assert angle_diff_rad(0.0, math.pi) == -math.pi  # half a turn: −π, as wrap_pi
+    assert angle_diff_rad(math.pi, 0.0) == -math.pi
     assert angle_diff_rad(np.array([0.0, 1.0]), 0.5) == pytest.approx([-0.5, 0.5])
 
 

@@ -11,10 +11,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from swarm_follow.core.geo import wrap_pi_mod
+from swarm_follow.core.geo import wrap_pi
 
-wrap_angle_rad = wrap_pi_mod
-"""Wrap an angle to [−π, π) (:func:`swarm_follow.core.geo.wrap_pi_mod`)."""
+wrap_angle_rad = wrap_pi
+"""Wrap an angle to [−π, π) (:func:`swarm_follow.core.geo.wrap_pi`)."""
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:
