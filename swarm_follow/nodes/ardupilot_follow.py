@@ -9,7 +9,7 @@ Instead of computing velocity commands, the follower node hands the control loop
    the project's own laws fly), ``FOLL_ALT_TYPE 1`` (relative altitude), ``FOLL_DIST_MAX`` large enough
    for the slot, and ``FOLL_ACCEL_H 0``;
 3. relay every valid master state packet (validated by :meth:`FollowerNode.handle_datagram`: HMAC, master
-   sysid, replay filter) to the flight controller as GLOBAL_POSITION_INT, plus a HEARTBEAT each second;
+   sysid, replay filter, plausibility) to the flight controller as GLOBAL_POSITION_INT, plus a HEARTBEAT each second;
 4. switch to FOLLOW once the master is heard.
 
 Why ``FOLL_ACCEL_H 0``: on ArduPilot builds before May 2026 (like V4.7.0-dev 90700977) FOLLOW's kinematic
@@ -32,7 +32,6 @@ action; heard again → FOLLOW. The master's LAND flag → LAND. (FOLLOW itself 
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import logging
 import math
@@ -41,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.core import controllers, safety, wire
-from swarm_follow.nodes.common import OwnFix, brake_safely
+from swarm_follow.nodes.common import OwnFix
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
 if TYPE_CHECKING:
@@ -139,100 +138,73 @@ async def configure_follow(vehicle: Any, params: dict[str, float]) -> None:
         await vehicle.set_param(name, value)
 
 
-async def run_ardupilot_follow(node: FollowerNode) -> int:
-    """Fly ``node``'s slot with ArduPilot's FOLLOW mode (see the module docstring); returns 0 once landed.
+class FollowBaseline:
+    """The follower strategy that hands the control loop to the flight controller's FOLLOW mode (see the module
+    docstring): :class:`~swarm_follow.nodes.follower.FollowerNode` takes off, validates the packets, runs the
+    lost-master monitor, logs and broadcasts as for its own laws; only the law is ArduPilot's."""
 
-    Uses the node's I/O, configuration, packet validation, lost-master monitor, logging and state
-    broadcasts; only the control law is ArduPilot's. Any exit leaves the vehicle braking or landing.
-    """
-    vehicle = node.io.vehicle
-    try:
-        async with asyncio.TaskGroup() as tg:
-            relay_holder: list[LeadRelay] = []
-            receiver = tg.create_task(_receive_and_relay(node, relay_holder))
-            try:
-                return await _fly(node, relay_holder)
-            finally:
-                receiver.cancel()
-    finally:
-        if node.phase not in ("landing", "landed"):
-            await brake_safely(vehicle)
+    def __init__(self) -> None:
+        self.relay: LeadRelay | None = None
+        """Set up after take-off (:meth:`prepare`); None until then (nothing is relayed)."""
+        self._next_heartbeat_s = 0.0
+        self._next_mode_try_s = -math.inf
 
+    async def prepare(self, node: FollowerNode) -> None:
+        """Configure AP_Follow for the master and this slot, and start relaying the master to the autopilot."""
+        cfg = node.config
+        vehicle = node.io.vehicle
+        master_sysid = cfg.master_sysid or node.master_sysid or 1
+        node.master_sysid = master_sysid
+        await configure_follow(vehicle, follow_params(master_sysid, node.offset_body_m, cfg.offset_down_m))
+        home = vehicle.home
+        self.relay = LeadRelay(vehicle.link.stream, master_sysid, home.alt_amsl_m if home else 0.0)
+        log.info("follower %s: FOLLOW for sysid %d, slot %s", node.sysid, master_sysid, node.offset_body_m)
 
-async def _receive_and_relay(node: FollowerNode, relay_holder: list[LeadRelay]) -> None:
-    next_heartbeat_s = 0.0
-    while True:
-        datagram = await node.io.subscriber.recv()
-        data = datagram.data
-        now_s = node.io.clock.now_s()
-        accepted_before = node.stats.packets_accepted
-        node.handle_datagram(data, now_s)
-        if node.stats.packets_accepted == accepted_before or not relay_holder:
-            continue
+    def heard(self, node: FollowerNode, packet: wire.StatePacket, now_s: float) -> None:
+        """Relay an accepted master packet as GLOBAL_POSITION_INT, plus a HEARTBEAT each second."""
+        if self.relay is None:
+            return
         try:
-            packet = wire.decode(data, node.io.key)
-            relay_holder[0].position(packet)
-            if now_s >= next_heartbeat_s:
-                next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
-                relay_holder[0].heartbeat()
-        except (wire.WireError, OSError, ValueError) as exc:
+            self.relay.position(packet)
+            if now_s >= self._next_heartbeat_s:
+                self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+                self.relay.heartbeat()
+        except (OSError, ValueError) as exc:
             log.debug("relay failed: %s", exc)
 
-
-async def _fly(node: FollowerNode, relay_holder: list[LeadRelay]) -> int:
-    cfg = node.config
-    vehicle = node.io.vehicle
-    await node.start_flight()
-    master_sysid = cfg.master_sysid or node.master_sysid or 1
-    node.master_sysid = master_sysid
-    await configure_follow(vehicle, follow_params(master_sysid, node.offset_body_m, cfg.offset_down_m))
-    home = vehicle.home
-    relay_holder.append(LeadRelay(vehicle.link.stream, master_sysid, home.alt_amsl_m if home else 0.0))
-    log.info("follower %s: FOLLOW for sysid %d, slot %s", node.sysid, master_sysid, node.offset_body_m)
-    node.phase = "waiting"
-    next_mode_try_s = -math.inf
-    async with contextlib.aclosing(node.flying_ticks()) as ticks:
-        async for tick_s, now_s, fix in ticks:
-            next_mode_try_s = await _tick(node, tick_s, now_s, fix, next_mode_try_s)
-    return 0
-
-
-async def _tick(
-    node: FollowerNode, tick_s: float, now_s: float, fix: OwnFix, next_mode_try_s: float
-) -> float:
-    """One tick of the baseline: FOLLOW while the master is heard, GUIDED hold while it is not, the lost
-    action or the master's landing request; returns when a refused FOLLOW is tried next."""
-    cfg = node.config
-    vehicle = node.io.vehicle
-    if node.master_flags & wire.Flags.LAND_REQUESTED and node.phase in ("following", "holding"):
-        log.info("master requested landing: follower %s landing", node.sysid)
-        await node.start_landing("land")
-        return next_mode_try_s
-    state = node.monitor.update(now_s, node.last_valid_s)
-    estimate = None
-    target = None
-    if state is safety.MasterLinkState.ACTION and cfg.lost_action != "hold":
-        await node.start_landing(cfg.lost_action)
-        return next_mode_try_s
-    if state is safety.MasterLinkState.FOLLOWING:
-        estimate = node.estimator.estimate(now_s)
-        if estimate is not None:
-            target = controllers.slot_target(estimate, node.offset_body_m, cfg.offset_down_m)
-            if vehicle.mode_number != FOLLOW_MODE and now_s >= next_mode_try_s:
-                next_mode_try_s = now_s + 2.0  # a refusal is retried, not every tick
-                await _set_mode_quietly(vehicle, FOLLOW_MODE)
-            node.phase = "following"
-    elif node.phase != "waiting":
-        if node.phase != "holding":
-            log.warning("follower %s: master silent, holding in GUIDED", node.sysid)
-            await _set_mode_quietly(vehicle, "GUIDED")
-            with contextlib.suppress(Exception):
-                vehicle.hold()
-        node.phase = "holding"
-    node.update_in_slot(now_s, fix, target)
-    node.publish_if_due(now_s, fix)
-    node.log_tick(tick_s, now_s, fix, estimate, target, None, [])
-    return next_mode_try_s
+    async def tick(self, node: FollowerNode, tick_s: float, now_s: float, fix: OwnFix) -> None:
+        """FOLLOW while the master is heard, GUIDED hold while it is not, the lost action or the master's
+        landing request; a refused FOLLOW is tried again 2 s later, not every tick."""
+        cfg = node.config
+        vehicle = node.io.vehicle
+        if node.master_flags & wire.Flags.LAND_REQUESTED and node.phase in ("following", "holding"):
+            log.info("master requested landing: follower %s landing", node.sysid)
+            await node.start_landing("land")
+            return
+        state = node.monitor.update(now_s, node.last_valid_s)
+        estimate = None
+        target = None
+        if state is safety.MasterLinkState.ACTION and cfg.lost_action != "hold":
+            await node.start_landing(cfg.lost_action)
+            return
+        if state is safety.MasterLinkState.FOLLOWING:
+            estimate = node.estimator.estimate(now_s)
+            if estimate is not None:
+                target = controllers.slot_target(estimate, node.offset_body_m, cfg.offset_down_m)
+                if vehicle.mode_number != FOLLOW_MODE and now_s >= self._next_mode_try_s:
+                    self._next_mode_try_s = now_s + 2.0
+                    await _set_mode_quietly(vehicle, FOLLOW_MODE)
+                node.phase = "following"
+        elif node.phase != "waiting":
+            if node.phase != "holding":
+                log.warning("follower %s: master silent, holding in GUIDED", node.sysid)
+                await _set_mode_quietly(vehicle, "GUIDED")
+                with contextlib.suppress(Exception):
+                    vehicle.hold()
+            node.phase = "holding"
+        node.update_in_slot(now_s, fix, target)
+        node.publish_if_due(now_s, fix)
+        node.log_tick(tick_s, now_s, fix, estimate, target, None, [])
 
 
 async def _set_mode_quietly(vehicle: Any, mode: int | str) -> None:
@@ -245,8 +217,8 @@ async def _set_mode_quietly(vehicle: Any, mode: int | str) -> None:
 __all__ = [
     "CONTROLLER_NAME",
     "FOLLOW_MODE",
+    "FollowBaseline",
     "LeadRelay",
     "configure_follow",
     "follow_params",
-    "run_ardupilot_follow",
 ]

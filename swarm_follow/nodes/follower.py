@@ -12,17 +12,20 @@ Phases: ``takeoff`` → ``waiting`` (hovering until the master is heard) → ``f
 holding) → ``landing`` → ``landed``. On the master's LAND flag: ``to_landing_slot`` (its slot of the same
 formation shrunk to ``landing_spacing_m`` around the master, like ArduSim's LAND phase) → ``landing``. Any exit (Ctrl-C, cancellation, error)
 leaves the vehicle braking, never flying a stale velocity.
+
+The node is the node runtime (:mod:`swarm_follow.nodes.runtime`) with a strategy plugged in: the law above
+(:class:`FollowerLaw`) or ArduPilot's FOLLOW mode (:class:`swarm_follow.nodes.ardupilot_follow.FollowBaseline`).
 """
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import logging
 import math
 import time
 from collections.abc import AsyncGenerator
 from dataclasses import replace
+from typing import Protocol
 
 import numpy as np
 
@@ -34,21 +37,55 @@ from swarm_follow.core.rxstats import SeqStats
 from swarm_follow.nodes.common import (
     NodeIO,
     OwnFix,
-    brake_safely,
     maybe_await,
-    own_fix,
     packet_from_fix,
     packet_ned_m,
-    sysid_of,
-    take_off,
 )
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW, LOST_ACTIONS, FollowerConfig, FollowerStats
 from swarm_follow.nodes.follower_log import write_log_row
+from swarm_follow.nodes.runtime import NodeRuntime
 
 log = logging.getLogger("swarm_follow.follower")
 
 
-class FollowerNode:
+class FollowerStrategy(Protocol):
+    """How a follower holds its slot, plugged into the node's runtime: the node takes off, then calls
+    :meth:`prepare`, then :meth:`tick` on every flying tick; :meth:`heard` sees every accepted master packet."""
+
+    async def prepare(self, node: FollowerNode) -> None:
+        """After take-off, before the node waits for the master."""
+
+    async def tick(self, node: FollowerNode, tick_s: float, now_s: float, fix: OwnFix) -> None:
+        """One control tick (``tick_s`` scheduled, ``now_s`` the clock): command, publish, log."""
+
+    def heard(self, node: FollowerNode, packet: wire.StatePacket, now_s: float) -> None:
+        """A master packet the node has just accepted (validated, fed to the estimator)."""
+
+
+class FollowerLaw:
+    """The follower's own law (the configured controller) flown through the safety layer: the default strategy."""
+
+    async def prepare(self, node: FollowerNode) -> None:
+        cfg = node.config
+        log.info("follower %s airborne, slot %d offset %s", node.sysid, cfg.slot_index, node.offset_body_m)
+
+    async def tick(self, node: FollowerNode, tick_s: float, now_s: float, fix: OwnFix) -> None:
+        await node.law_tick(tick_s, now_s, fix)
+
+    def heard(self, node: FollowerNode, packet: wire.StatePacket, now_s: float) -> None:
+        return None
+
+
+def make_strategy(controller: str) -> FollowerStrategy:
+    """The strategy that flies ``controller``: ArduPilot's FOLLOW baseline, or the follower's own law."""
+    if controller == ARDUPILOT_FOLLOW:
+        from swarm_follow.nodes.ardupilot_follow import FollowBaseline
+
+        return FollowBaseline()
+    return FollowerLaw()
+
+
+class FollowerNode(NodeRuntime):
     """One follower (see the module docstring)."""
 
     @staticmethod
@@ -59,17 +96,16 @@ class FollowerNode:
             controllers.make_controller(config.controller, limits=config.limits, **config.controller_params)
 
     def __init__(self, io: NodeIO, config: FollowerConfig) -> None:
-        self.io = io
+        super().__init__(io, "follower")
         self.config = config
+        self.strategy = make_strategy(config.controller)
+        """The law or the FOLLOW baseline (:func:`make_strategy`)."""
         self.offset_body_m = config.offset_body_m()
         self.estimator = estimation.make_estimator(config.estimator, **config.estimator_params)
         law = controllers.DEFAULT_CONTROLLER if config.controller == ARDUPILOT_FOLLOW else config.controller
         self.controller = controllers.make_controller(law, limits=config.limits, **config.controller_params)
         """The law (unused by the ardupilot-follow baseline, whose law runs on the flight controller)."""
         self.stats = FollowerStats()
-        self.sysid = sysid_of(io.vehicle)
-        self.phase = "start"
-        self.frame: LocalFrame | None = None
         self.formation_frame = config.make_formation_frame()
         """The heading the slots are laid out about, from the master's packets (formation_frame)."""
         self.master_sysid: int | None = config.master_sysid
@@ -105,15 +141,16 @@ class FollowerNode:
         self._next_publish_s = -math.inf
 
     # ------------------------------------------------------------------ packets
-    def handle_datagram(self, data: bytes, now_s: float) -> None:
-        """Validate one received datagram and feed the estimator. Never raises on bad input."""
+    def handle_datagram(self, data: bytes, now_s: float) -> wire.StatePacket | None:
+        """Validate one received datagram and feed the estimator; the master packet it accepted, else None.
+        Never raises on bad input."""
         self.stats.packets_received += 1
         try:
             packet = wire.decode(data, self.io.key)
         except wire.WireError as exc:
             self.stats.reject("invalid packet")
             log.debug("rejected packet: %s", exc)
-            return
+            return None
         now_utc_us = int(time.time() * 1e6)
         if packet.role == wire.Role.FOLLOWER:
             if packet.sysid != self.sysid and self.frame is not None:
@@ -122,20 +159,20 @@ class FollowerNode:
                 if verdict.accepted:
                     vel = np.array([packet.vel_n_m_s, packet.vel_e_m_s, packet.vel_d_m_s])
                     self.peers[packet.sysid] = (now_s, packet_ned_m(packet, self.frame), vel)
-            return
+            return None
         if packet.sysid == self.sysid:  # a master with this follower's own sysid: a collision
             first = self.sysid not in self.packet_filter.collisions
             self.packet_filter.collisions.add(self.sysid)
             self._note_sender(packet, wire.Verdict(False, "own sysid", first))
             self.stats.reject("own sysid")
-            return
+            return None
         if self.master_sysid is not None and packet.sysid != self.master_sysid:
             self.stats.reject("other master")
-            return
+            return None
         implausible = self.plausibility.check(packet, now_s, self._swarm_home())
         if implausible is not None:
             self._refuse_implausible(implausible, now_s)
-            return
+            return None
         if self.master_sysid is None:
             self.master_sysid = packet.sysid
             log.info("locked onto master sysid %d", packet.sysid)
@@ -143,7 +180,7 @@ class FollowerNode:
         self._note_sender(packet, verdict)
         if not verdict.accepted:
             self.stats.reject(verdict.reason)
-            return
+            return None
         self.plausibility.accepted(packet, now_s)
         if self.frame is None:
             self.frame = LocalFrame(packet.lat_deg, packet.lon_deg, 0.0)
@@ -184,6 +221,7 @@ class FollowerNode:
             packet.acc_n_m_s2,  # zero unless ACCEL_VALID (the decoder refuses anything else)
             packet.acc_e_m_s2,
         )
+        return packet
 
     def frame_heading(self, estimate: estimation.MasterEstimate) -> formation_frame.FrameState:
         """The formation frame at the estimate's time (in the master's clock: its newest packet's time plus
@@ -230,54 +268,35 @@ class FollowerNode:
     async def _receive_loop(self) -> None:
         while True:
             datagram = await self.io.subscriber.recv()
-            data = datagram.data
-            self.handle_datagram(data, self.io.clock.now_s())
+            now_s = self.io.clock.now_s()
+            packet = self.handle_datagram(datagram.data, now_s)
+            if packet is not None:
+                self.strategy.heard(self, packet, now_s)
 
     # ------------------------------------------------------------------ flight
     async def run(self) -> int:
-        """Fly until landed (exit code 0) or cancelled; always leaves the vehicle braking or landed."""
-        vehicle = self.io.vehicle
-        if self.config.controller == ARDUPILOT_FOLLOW:
-            from swarm_follow.nodes.ardupilot_follow import run_ardupilot_follow
+        """Fly until landed (exit code 0) or cancelled; always leaves the vehicle braking or landed
+        (:meth:`NodeRuntime.run_flight`), and the replay-protection state saved."""
+        return await self.run_flight(self._fly, beside=[self._receive_loop], on_exit=self._save_freshness)
 
-            return await run_ardupilot_follow(self)
-        try:
-            async with asyncio.TaskGroup() as tg:
-                receiver = tg.create_task(self._receive_loop())
-                try:
-                    return await self._fly()
-                finally:
-                    receiver.cancel()
-        finally:
-            self.io.node_freshness().save_if_due(self.packet_filter.stamps, force=True)
-            if self.phase not in ("landing", "landed"):
-                await brake_safely(vehicle)
+    def _save_freshness(self) -> None:
+        self.io.node_freshness().save_if_due(self.packet_filter.stamps, force=True)
 
     async def _fly(self) -> int:
+        """Take off (or, ``takeoff=False``, only GUIDED), prepare the strategy, fly its ticks until disarmed."""
         cfg = self.config
-        await self.start_flight()
-        log.info("follower %s airborne, slot %d offset %s", self.sysid, cfg.slot_index, self.offset_body_m)
+        await self.take_off(
+            cfg.takeoff_alt_m, ready_timeout_s=cfg.ready_timeout_s, tolerance_m=1.5, arm=cfg.takeoff
+        )
+        await self.strategy.prepare(self)
         self.phase = "waiting"
-        async with contextlib.aclosing(self.flying_ticks()) as ticks:
+        async with contextlib.aclosing(self._flying_ticks()) as ticks:
             async for tick_s, now_s, fix in ticks:
-                await self._tick(tick_s, now_s, fix)
+                await self.strategy.tick(self, tick_s, now_s, fix)
         log.info("follower %s disarmed", self.sysid)
         return 0
 
-    async def start_flight(self) -> None:
-        """Phase ``takeoff``: take off to the configured altitude (or, ``takeoff=False``, only GUIDED)."""
-        cfg = self.config
-        self.phase = "takeoff"
-        await take_off(
-            self.io.vehicle,
-            self.io.clock,
-            cfg.takeoff_alt_m,
-            ready_timeout_s=cfg.ready_timeout_s,
-            tolerance_m=1.5,
-            arm=cfg.takeoff,
-        )
-
-    async def flying_ticks(self) -> AsyncGenerator[tuple[float, float, OwnFix], None]:
+    async def _flying_ticks(self) -> AsyncGenerator[tuple[float, float, OwnFix], None]:
         """The control ticks after take-off (``control_rate_hz``) as ``(tick_s, now_s, fix)``, for the
         follower's law and the FOLLOW baseline alike; ticks without an own fix are skipped. While landing
         (or braking after a fence breach, then RTL 2 s later) a tick only publishes and logs and is not
@@ -303,7 +322,7 @@ class FollowerNode:
                 continue
             yield tick_s, now_s, fix
 
-    async def _tick(self, tick_s: float, now_s: float, fix: OwnFix) -> None:
+    async def law_tick(self, tick_s: float, now_s: float, fix: OwnFix) -> None:
         """One tick of the follower's own law: the master's landing request, the landing slot, or the law."""
         if self.master_flags & wire.Flags.LAND_REQUESTED and self.phase in ("following", "holding"):
             self._landing_slot_ned_m = self._landing_slot(fix)
@@ -323,15 +342,6 @@ class FollowerNode:
         self.update_in_slot(now_s, fix, target)
         self.publish_if_due(now_s, fix)
         self.log_tick(tick_s, now_s, fix, estimate, target, command, interventions)
-
-    def tick_fix(self) -> OwnFix | None:
-        """The own fix for this tick in the node's frame (fixed at the first fix or master packet)."""
-        pos = self.io.vehicle.position
-        if pos is None:
-            return None
-        if self.frame is None:
-            self.frame = LocalFrame(pos.lat_deg, pos.lon_deg, 0.0)
-        return own_fix(self.io.vehicle, self.frame, self.io.clock)
 
     async def _control(
         self, now_s: float, fix: OwnFix
@@ -480,15 +490,6 @@ class FollowerNode:
         if now_s >= self._next_publish_s:
             self._next_publish_s = now_s + self.config.publish_period_s
             self._publish(fix)
-
-    async def start_landing(self, action: str) -> None:
-        """LAND in place, or RTL; the loop then logs until the copter disarms on the ground."""
-        self.phase = "landing"
-        log.info("follower %s: %s", self.sysid, "returning to launch" if action == "rtl" else "landing")
-        if action == "rtl":
-            await self.io.vehicle.rtl()
-        else:
-            await self.io.vehicle.land()
 
     async def _send(self, command: controllers.Command) -> None:
         vehicle = self.io.vehicle

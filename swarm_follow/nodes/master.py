@@ -4,14 +4,14 @@ The node reads its vehicle's telemetry and broadcasts a :class:`~swarm_follow.co
 ``period_s`` on an absolute schedule (``next += period``: no drift, a late tick never fires twice). Each packet
 carries the telemetry sample's own ``time_boot_ms``, so followers can predict the master to *their* now.
 
-Two ways to fly:
+The node is the node runtime (:mod:`swarm_follow.nodes.runtime`) with a pilot plugged in. Two ways to fly:
 
-* **passive** (``mission=None``): a person flies the master with RC or a GCS; the node only publishes. When
+* **passive** (``mission=None``, :class:`PassivePilot`): a person flies the master with RC or a GCS; the node only publishes. When
   the master lands (LAND mode, or the autopilot's EXTENDED_SYS_STATE says LANDING: RTL's final descent over
   home), the node sets the LAND_REQUESTED flag, as ArduSim's FollowMe broadcasts LAND; on the way home of
   an RTL the followers keep their slots. (An autopilot that never sends EXTENDED_SYS_STATE: RTL sets the
   flag at once.)
-* **scripted pilot**: arm, take off, wait for the followers to report IN_SLOT (or a timeout), fly the
+* **scripted pilot** (:class:`TrackPilot`, :class:`WaypointPilot`): arm, take off, wait for the followers to report IN_SLOT (or a timeout), fly the
   mission (a CSV pilot track in GUIDED with velocity + yaw, or a QGC WPL mission in AUTO), hover, then set
   LAND_REQUESTED and land. An AUTO mission that ends in its own landing (NAV_RETURN_TO_LAUNCH or NAV_LAND)
   ends the mission phase where that descent begins and lands by itself, with no hover.
@@ -24,29 +24,27 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.clock import Ticker
 from swarm_follow.core import wire
-from swarm_follow.core.geo import LocalFrame, angle_diff_rad, bearing_rad, distance_m
+from swarm_follow.core.geo import angle_diff_rad, bearing_rad, distance_m
 from swarm_follow.mavlink.link import MissionItem as LinkMissionItem
 from swarm_follow.mavlink.link import VehicleError
 from swarm_follow.missions import MissionItem, PilotTrack, WaypointMission
 from swarm_follow.nodes.common import (
     AccelerationEstimator,
     NodeIO,
-    OwnFix,
-    brake_safely,
     maybe_await,
-    own_fix,
     packet_from_fix,
     request_message,
     request_telemetry,
-    sysid_of,
-    take_off,
 )
+from swarm_follow.nodes.runtime import NodeRuntime
 
 log = logging.getLogger("swarm_follow.master")
 
@@ -105,59 +103,35 @@ class MasterConfig:
         if self.takeoff_alt_m <= 0:
             raise ValueError(f"takeoff altitude must be > 0 m, got {self.takeoff_alt_m!r}")
 
-    @property
-    def scripted(self) -> bool:
-        return self.mission is not None
 
-
-class MasterNode:
-    """The master (see the module docstring)."""
+class MasterNode(NodeRuntime):
+    """The master (see the module docstring): the node runtime with a pilot plugged in."""
 
     def __init__(self, io: NodeIO, config: MasterConfig) -> None:
-        self.io = io
+        super().__init__(io, "master")
         self.config = config
-        self.phase = "start"
-        self.sysid = sysid_of(io.vehicle)
+        self.pilot = make_pilot(config.mission)
+        """Passive, or the scripted pilot of the mission (:func:`make_pilot`)."""
         self.land_requested = False
         self.mission_done = False
         self.packets_sent = 0
         self.publish_lateness_s: list[float] = []
         self.followers: dict[int, wire.StatePacket] = {}
-        self.frame: LocalFrame | None = None
         self.mission_start_s: float | None = None
         self.mission_end_s: float | None = None
         self._acc = AccelerationEstimator()
         self._last_logged_boot_ms: int | None = None
 
     async def run(self) -> int:
-        """Publish (and fly, when scripted) until done (exit code 0) or cancelled."""
-        vehicle = self.io.vehicle
-        try:
-            async with asyncio.TaskGroup() as tg:
-                tasks = [
-                    tg.create_task(self._publish_loop()),
-                    tg.create_task(self._listen_loop()),
-                    tg.create_task(self._truth_loop()),
-                ]
-                try:
-                    return await (self._fly() if self.config.scripted else self._passive())
-                finally:
-                    for task in tasks:
-                        task.cancel()
-        finally:
-            if self.config.scripted and self.phase not in ("landing", "landed"):
-                await brake_safely(vehicle)
+        """Publish (and fly, when scripted) until done (exit code 0) or cancelled; a scripted master is left
+        braking unless landing or landed (:meth:`NodeRuntime.run_flight`)."""
+        return await self.run_flight(
+            lambda: self.pilot.fly(self),
+            beside=[self._publish_loop, self._listen_loop, self._truth_loop],
+            commands_vehicle=self.pilot.commands_vehicle,
+        )
 
     # ------------------------------------------------------------------ telemetry and packets
-    def _fix(self) -> OwnFix | None:
-        vehicle = self.io.vehicle
-        if self.frame is None:
-            pos = vehicle.position
-            if pos is None:
-                return None
-            self.frame = LocalFrame(pos.lat_deg, pos.lon_deg, 0.0)
-        return own_fix(vehicle, self.frame, self.io.clock)
-
     def _flags(self) -> wire.Flags:
         flags = wire.Flags(0)
         if self.io.vehicle.armed:
@@ -173,11 +147,10 @@ class MasterNode:
         while True:
             await ticker.wait()
             self.publish_lateness_s.append(ticker.lateness_s)
-            fix = self._fix()
+            fix = self.tick_fix()
             if fix is None:
                 continue
-            if not self.config.scripted and self._pilot_landing():
-                self.land_requested = True
+            self.pilot.watch(self)
             packet = packet_from_fix(
                 fix,
                 sysid=self.sysid,
@@ -201,7 +174,7 @@ class MasterNode:
             if packet.role == wire.Role.FOLLOWER:
                 self.followers[packet.sysid] = packet
 
-    def _autopilot_landing(self) -> bool:
+    def autopilot_landing(self) -> bool:
         """The autopilot is bringing the master down: LAND mode, or EXTENDED_SYS_STATE's landed state LANDING
         (ArduCopter's ``Mode::is_landing()``: RTL's final descent, AUTO on a NAV_LAND item over its point or on
         a NAV_RETURN_TO_LAUNCH item in its descent)."""
@@ -211,12 +184,12 @@ class MasterNode:
         state = vehicle.link.last("EXTENDED_SYS_STATE")
         return state is not None and state.landed_state == mavlink.MAV_LANDED_STATE_LANDING
 
-    def _pilot_landing(self) -> bool:
+    def pilot_landing(self) -> bool:
         """Whether a pilot-flown master is ending the flight: landing (above), or in a return mode on an
         autopilot that never sent EXTENDED_SYS_STATE (then the followers land at once, where the master is).
         With EXTENDED_SYS_STATE the followers fly home in formation and land when the master's descent begins."""
         vehicle = self.io.vehicle
-        if self._autopilot_landing():
+        if self.autopilot_landing():
             return True
         return vehicle.mode_name in RETURN_MODES and vehicle.link.last("EXTENDED_SYS_STATE") is None
 
@@ -226,7 +199,7 @@ class MasterNode:
     async def _truth_loop(self) -> None:
         """Log every new position fix of the master (the truth the metrics use)."""
         async for _ in self.io.vehicle.positions():
-            fix = self._fix()
+            fix = self.tick_fix()
             if fix is None or fix.time_boot_ms == self._last_logged_boot_ms:
                 continue
             self._last_logged_boot_ms = fix.time_boot_ms
@@ -245,100 +218,145 @@ class MasterNode:
                     packets_sent=self.packets_sent,
                 )
 
-    # ------------------------------------------------------------------ flying
-    async def _passive(self) -> int:
-        self.phase = "passive"
-        await request_telemetry(self.io.vehicle)
-        await self._request_landed_state()
-        log.info("master %s: passive, publishing every %.3f s", self.sysid, self.config.period_s)
+    async def request_landed_state(self) -> None:
+        """Ask for EXTENDED_SYS_STATE; an autopilot without it: the return modes end the flight (:meth:`pilot_landing`)."""
+        await request_message(self.io.vehicle, "EXTENDED_SYS_STATE", LANDED_STATE_RATE_HZ)
+
+
+class MasterPilot(Protocol):
+    """Who flies the master, plugged into its runtime: :meth:`fly` is the node's flight, :meth:`watch` runs
+    before each state packet."""
+
+    commands_vehicle: bool
+    """Whether the node commands the vehicle (then every exit leaves it braking unless landing or landed)."""
+
+    async def fly(self, node: MasterNode) -> int:
+        """The flight: its exit code once done."""
+        ...
+
+    def watch(self, node: MasterNode) -> None:
+        """Before each packet: update the flags the pilot is responsible for."""
+        ...
+
+
+class PassivePilot:
+    """A person flies the master with RC or a GCS: the node only publishes, and sets LAND_REQUESTED when the
+    master is landing (:meth:`MasterNode.pilot_landing`)."""
+
+    commands_vehicle = False
+
+    async def fly(self, node: MasterNode) -> int:
+        node.phase = "passive"
+        await request_telemetry(node.io.vehicle)
+        await node.request_landed_state()
+        log.info("master %s: passive, publishing every %.3f s", node.sysid, node.config.period_s)
         await asyncio.Event().wait()
         return 0
 
-    async def _fly(self) -> int:
-        cfg = self.config
-        vehicle = self.io.vehicle
-        clock = self.io.clock
-        self.phase = "takeoff"
-        await self._request_landed_state()
-        await take_off(
-            vehicle, clock, cfg.takeoff_alt_m, ready_timeout_s=cfg.ready_timeout_s, tolerance_m=1.0
-        )
-        self.phase = "formation"
+    def watch(self, node: MasterNode) -> None:
+        if node.pilot_landing():
+            node.land_requested = True
+
+
+class ScriptedPilot(ABC):
+    """The simulated pilot: take off, turn to the mission's first heading while the followers take their
+    slots, fly the mission (:meth:`fly_mission`), hover, then ask the followers to land and land."""
+
+    commands_vehicle = True
+
+    async def fly(self, node: MasterNode) -> int:
+        cfg = node.config
+        vehicle = node.io.vehicle
+        clock = node.io.clock
+        node.phase = "takeoff"
+        await node.request_landed_state()
+        await node.take_off(cfg.takeoff_alt_m, ready_timeout_s=cfg.ready_timeout_s, tolerance_m=1.0)
+        node.phase = "formation"
         deadline_s = clock.now_s() + cfg.formation_timeout_s
-        await self._orient(deadline_s)
+        await self._orient(node, deadline_s)
         log.info("master airborne; waiting for %d follower(s) in slot", cfg.expected_followers)
-        while self.followers_in_slot() < cfg.expected_followers and clock.now_s() < deadline_s:
+        while node.followers_in_slot() < cfg.expected_followers and clock.now_s() < deadline_s:
             await clock.sleep(0.2)
-        if self.followers_in_slot() < cfg.expected_followers:
+        if node.followers_in_slot() < cfg.expected_followers:
             log.warning(
                 "only %d of %d followers in slot after %.0f s: starting the mission anyway",
-                self.followers_in_slot(),
+                node.followers_in_slot(),
                 cfg.expected_followers,
                 cfg.formation_timeout_s,
             )
         await clock.sleep(cfg.settle_s)
-        self.phase = "mission"
-        self.mission_start_s = clock.now_s()
-        mission = cfg.mission
-        if isinstance(mission, PilotTrack):
-            await self._fly_track(mission)
-        elif isinstance(mission, WaypointMission):
-            await self._fly_waypoints(mission)
-        self.mission_end_s = clock.now_s()
-        self.mission_done = True
+        node.phase = "mission"
+        node.mission_start_s = clock.now_s()
+        await self.fly_mission(node)
+        node.mission_end_s = clock.now_s()
+        node.mission_done = True
         # A mission that ends in its own landing (a NAV_LAND or NAV_RETURN_TO_LAUNCH item) lands by itself;
         # any other end brakes, hovers and lands here.
-        landing_itself = self._autopilot_landing() or vehicle.mode_name in RETURN_MODES
+        landing_itself = node.autopilot_landing() or vehicle.mode_name in RETURN_MODES
         if vehicle.armed and not landing_itself:
-            self.phase = "hover"
+            node.phase = "hover"
             await vehicle.brake()
             await clock.sleep(cfg.settle_s)
-        self.phase = "landing"
-        self.land_requested = True
+        node.land_requested = True
         log.info("mission done; master landing and asking followers to land")
         if vehicle.armed and not landing_itself:
-            await vehicle.land()
+            await node.start_landing("land")
+        else:
+            node.phase = "landing"
         while vehicle.armed:
             await clock.sleep(0.2)
-        self.phase = "landed"
+        node.phase = "landed"
         # Keep broadcasting LAND_REQUESTED a little longer, so every follower hears it.
         await clock.sleep(max(2.0, 5 * cfg.period_s))
         return 0
 
-    async def _orient(self, deadline_s: float) -> None:
+    def watch(self, node: MasterNode) -> None:
+        return None
+
+    @abstractmethod
+    async def initial_heading(self, node: MasterNode, lat_deg: float, lon_deg: float) -> float | None:
+        """The heading the mission starts with, seen from ``lat_deg, lon_deg`` (None: keep the heading)."""
+
+    @abstractmethod
+    async def fly_mission(self, node: MasterNode) -> None:
+        """Phase ``mission``: fly it; return when it is done (or the autopilot has begun to land)."""
+
+    async def _orient(self, node: MasterNode, deadline_s: float) -> None:
         """Turn to the mission's initial heading while the formation forms, so that the mission starts with
         every follower in its slot instead of swinging the whole formation round in its first second."""
-        vehicle = self.io.vehicle
+        vehicle = node.io.vehicle
         pos = vehicle.position
-        mission = self.config.mission
-        if pos is None or mission is None:
+        if pos is None:
             return
-        if isinstance(mission, WaypointMission):
-            try:
-                yaw_behaviour = await vehicle.get_param("WP_YAW_BEHAVIOR")
-            except VehicleError as exc:  # a vehicle that cannot say: assume ArduPilot's default (face the WP)
-                log.debug("WP_YAW_BEHAVIOR unreadable (%s): assuming 2", exc)
-                yaw_behaviour = 2.0
-            heading_rad = initial_heading_rad(mission, pos.lat_deg, pos.lon_deg, int(yaw_behaviour))
-        else:
-            heading_rad = initial_heading_rad(mission, pos.lat_deg, pos.lon_deg)
+        heading_rad = await self.initial_heading(node, pos.lat_deg, pos.lon_deg)
         if heading_rad is None:
             return
         log.info("master turning to the mission's initial heading %.0f°", math.degrees(heading_rad) % 360)
         # A position target never times out in GUIDED: hold the take-off point, nose to the mission.
         await maybe_await(vehicle.send_position(pos.lat_deg, pos.lon_deg, pos.alt_rel_m, heading_rad))
-        clock = self.io.clock
+        clock = node.io.clock
         while clock.now_s() < deadline_s:
-            fix = self._fix()
+            fix = node.tick_fix()
             if fix is not None and abs(angle_diff_rad(fix.heading_rad, heading_rad)) <= ORIENTED_RAD:
                 return
             await clock.sleep(0.2)
         log.warning("master did not reach the initial heading before the formation timeout")
 
-    async def _fly_track(self, track: PilotTrack) -> None:
-        vehicle = self.io.vehicle
-        ticker = Ticker(self.io.clock, 1.0 / self.config.control_rate_hz)
-        start_s = self.io.clock.now_s()
+
+class TrackPilot(ScriptedPilot):
+    """Flies a CSV pilot track in GUIDED: velocity + yaw commands at the configured control rate."""
+
+    def __init__(self, track: PilotTrack) -> None:
+        self.track = track
+
+    async def initial_heading(self, node: MasterNode, lat_deg: float, lon_deg: float) -> float | None:
+        return initial_heading_rad(self.track, lat_deg, lon_deg)
+
+    async def fly_mission(self, node: MasterNode) -> None:
+        track = self.track
+        vehicle = node.io.vehicle
+        ticker = Ticker(node.io.clock, 1.0 / node.config.control_rate_hz)
+        start_s = node.io.clock.now_s()
         while True:
             tick_s = await ticker.wait()
             t_s = tick_s - start_s
@@ -347,23 +365,44 @@ class MasterNode:
             vel_n, vel_e, vel_d, yaw_rad = track.command_at(t_s)
             await maybe_await(vehicle.send_velocity_ned(vel_n, vel_e, vel_d, yaw_rad))
 
-    async def _request_landed_state(self) -> None:
-        # an autopilot without it: the return modes end the flight (_pilot_landing)
-        await request_message(self.io.vehicle, "EXTENDED_SYS_STATE", LANDED_STATE_RATE_HZ)
 
-    async def _fly_waypoints(self, mission: WaypointMission) -> None:
+class WaypointPilot(ScriptedPilot):
+    """Flies a QGC WPL mission in AUTO."""
+
+    def __init__(self, mission: WaypointMission) -> None:
+        self.mission = mission
+
+    async def initial_heading(self, node: MasterNode, lat_deg: float, lon_deg: float) -> float | None:
+        try:
+            yaw_behaviour = await node.io.vehicle.get_param("WP_YAW_BEHAVIOR")
+        except VehicleError as exc:  # a vehicle that cannot say: assume ArduPilot's default (face the WP)
+            log.debug("WP_YAW_BEHAVIOR unreadable (%s): assuming 2", exc)
+            yaw_behaviour = 2.0
+        return initial_heading_rad(self.mission, lat_deg, lon_deg, int(yaw_behaviour))
+
+    async def fly_mission(self, node: MasterNode) -> None:
         """Upload the mission, fly it in AUTO; done at the last item, when AUTO ends (RTL, disarm), or when
         the autopilot starts to land (the mission's NAV_LAND or NAV_RETURN_TO_LAUNCH descent: the formation's
         flight ends there, and the followers take their landing slots about the master's landing point)."""
-        vehicle = self.io.vehicle
+        mission = self.mission
+        vehicle = node.io.vehicle
         await vehicle.upload_mission([_link_item(item) for item in mission.items])
         await vehicle.set_mode("AUTO")
         last_seq = max(item.seq for item in mission.items)
         while vehicle.armed and vehicle.mode_name == "AUTO":
             reached = vehicle.link.last("MISSION_ITEM_REACHED")
-            if (reached is not None and reached.seq >= last_seq) or self._autopilot_landing():
+            if (reached is not None and reached.seq >= last_seq) or node.autopilot_landing():
                 return
-            await self.io.clock.sleep(0.2)
+            await node.io.clock.sleep(0.2)
+
+
+def make_pilot(mission: PilotTrack | WaypointMission | None) -> MasterPilot:
+    """The pilot for ``mission``: passive without one, else the scripted pilot of its kind."""
+    if mission is None:
+        return PassivePilot()
+    if isinstance(mission, PilotTrack):
+        return TrackPilot(mission)
+    return WaypointPilot(mission)
 
 
 def _link_item(item: MissionItem) -> LinkMissionItem:
