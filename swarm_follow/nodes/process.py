@@ -72,11 +72,7 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
                 name = options.name or ("master" if role == "master" else f"follower_{vehicle.system_id}")
                 columns = MASTER_COLUMNS if role == "master" else FOLLOWER_COLUMNS
                 csv = folder.csv(f"{name}.csv", list(columns))
-            if options.log_dir is not None:
-                tlog_name = options.name or (
-                    "master" if role == "master" else f"follower_{vehicle.system_id}"
-                )
-                tlogs.append(tlog.attach(vehicle.link, RunFolder(options.log_dir).path(f"{tlog_name}.tlog")))
+                tlogs.append(tlog.attach(vehicle.link, folder.path(f"{name}.tlog")))
             if options.key is None:
                 log.warning("state broadcasts are unauthenticated: give --key-file to sign and check them")
             freshness = None
