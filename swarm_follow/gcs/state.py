@@ -21,6 +21,7 @@ from swarm_follow.core.geo import LocalFrame
 from swarm_follow.gcs import commands
 from swarm_follow.gcs.model import FormationSpec, PlanMark, RmsWindow, SeqStats, link_level
 from swarm_follow.mavlink.vehicle import Vehicle
+from swarm_follow.nodes.common import advance_formation_frame
 
 __all__ = ["COLUMNS", "Cell", "GcsSettings", "GcsState", "SenderState", "VehicleState"]
 
@@ -205,16 +206,7 @@ class GcsState:
                 self.settings.follower_max_accel_m_s2,
                 self.settings.formation_turn_rate_deg_s,
             )
-        master_time_s = packet.time_boot_ms / 1000.0
-        self.formation_frame.update(
-            master_time_s,
-            packet.heading_rad,
-            packet.heading_rate_rad_s,
-            packet.vel_n_m_s,
-            packet.vel_e_m_s,
-            packet.acc_n_m_s2,  # zero unless ACCEL_VALID (the decoder refuses anything else)
-            packet.acc_e_m_s2,
-        )
+        master_time_s = advance_formation_frame(self.formation_frame, packet)
         if self.formation_frame.started:
             self._frame_packet = (master_time_s, recv_time_s)
 

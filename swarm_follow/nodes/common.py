@@ -15,6 +15,7 @@ import numpy as np
 
 from swarm_follow.clock import Clock
 from swarm_follow.core import wire
+from swarm_follow.core.formation_frame import FormationFrame
 from swarm_follow.core.geo import LocalFrame
 from swarm_follow.freshness import NodeFreshness
 
@@ -187,6 +188,22 @@ def packet_ned_m(packet: wire.StatePacket, frame: LocalFrame) -> np.ndarray:
     """A packet's position in ``frame`` (down from its relative altitude)."""
     north_m, east_m, _ = frame.to_ned(packet.lat_deg, packet.lon_deg, frame.ref_alt_m)
     return np.array([north_m, east_m, -packet.alt_rel_m])
+
+
+def advance_formation_frame(frame: FormationFrame, packet: wire.StatePacket) -> float:
+    """Advance ``frame`` with one master packet in the master's own time (its ``time_boot_ms``, returned in
+    seconds), as every follower and the ground station do, so that they all compute the same frame."""
+    master_time_s = packet.time_boot_ms / 1000.0
+    frame.update(
+        master_time_s,
+        packet.heading_rad,
+        packet.heading_rate_rad_s,
+        packet.vel_n_m_s,
+        packet.vel_e_m_s,
+        packet.acc_n_m_s2,  # zero unless ACCEL_VALID (the decoder refuses anything else)
+        packet.acc_e_m_s2,
+    )
+    return master_time_s
 
 
 class AccelerationEstimator:

@@ -37,6 +37,7 @@ from swarm_follow.core.rxstats import SeqStats
 from swarm_follow.nodes.common import (
     NodeIO,
     OwnFix,
+    advance_formation_frame,
     maybe_await,
     packet_from_fix,
     packet_ned_m,
@@ -212,15 +213,7 @@ class FollowerNode(NodeRuntime):
                 heading_rate_rad_s=packet.heading_rate_rad_s,
             )
         )
-        self.formation_frame.update(
-            packet.time_boot_ms / 1000.0,
-            packet.heading_rad,
-            packet.heading_rate_rad_s,
-            packet.vel_n_m_s,
-            packet.vel_e_m_s,
-            packet.acc_n_m_s2,  # zero unless ACCEL_VALID (the decoder refuses anything else)
-            packet.acc_e_m_s2,
-        )
+        advance_formation_frame(self.formation_frame, packet)
         return packet
 
     def frame_heading(self, estimate: estimation.MasterEstimate) -> formation_frame.FrameState:
