@@ -13,8 +13,8 @@ from swarm_follow import missions
 from swarm_follow.clock import Clock
 from swarm_follow.nodes import ardupilot_follow
 from swarm_follow.nodes.common import MemoryLog, NodeIO
-from swarm_follow.nodes.follower import FollowerLaw, make_strategy
-from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
+from swarm_follow.nodes.follower import FollowerLaw, FollowerNode, make_strategy
+from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW, FollowerConfig
 from swarm_follow.nodes.master import PassivePilot, TrackPilot, WaypointPilot, make_pilot
 from swarm_follow.nodes.runtime import NodeRuntime
 
@@ -143,3 +143,39 @@ def test_the_strategies_are_chosen_by_the_controller_and_the_mission() -> None:
     assert isinstance(make_pilot(missions.load_mission(MISSIONS / "square.csv")), TrackPilot)
     pilot = make_pilot(missions.load_mission(MISSIONS / "upv_square.waypoints"))
     assert isinstance(pilot, WaypointPilot) and pilot.commands_vehicle
+
+
+class RecordingFreshness:
+    """A replay-protection memory that records the forced saves."""
+
+    def __init__(self) -> None:
+        self.forced_saves = 0
+
+    def remembered(self) -> dict[tuple[int, int], int]:
+        return {}
+
+    def save_if_due(self, stamps: Any, *, force: bool = False) -> None:
+        self.forced_saves += int(force)
+
+
+class FailingStartVehicle(FakeVehicle):
+    """Airborne already (armed), but its link fails when the node asks for telemetry."""
+
+    async def request_streams(self, rate_hz: float) -> None:
+        raise ConnectionError("link lost")
+
+
+@pytest.mark.parametrize("controller", ["ffpid", ARDUPILOT_FOLLOW])
+def test_either_follower_strategy_saves_its_replay_floor_and_brakes_when_its_flight_fails(
+    controller: str,
+) -> None:
+    """The FOLLOW baseline had its own run skeleton, which braked but never saved the replay floor."""
+    vehicle = FailingStartVehicle()
+    freshness = RecordingFreshness()
+    io = NodeIO(vehicle, Quiet(), Quiet(), Clock(), MemoryLog(), freshness=freshness)  # type: ignore[arg-type]
+    node = FollowerNode(io, FollowerConfig(slot_index=0, n_uavs=2, controller=controller))
+    with pytest.raises(ExceptionGroup):
+        asyncio.run(node.run())
+    assert node.phase == "takeoff"
+    assert freshness.forced_saves == 1
+    assert vehicle.calls == ["brake"]
