@@ -123,6 +123,21 @@ def test_a_landing_or_landed_vehicle_is_left_alone(phase: str) -> None:
     assert vehicle.calls == ["rtl"]  # no brake after the RTL
 
 
+def test_an_exit_hook_that_fails_still_leaves_the_vehicle_braking() -> None:
+    node, vehicle = _runtime()
+
+    async def fly() -> int:
+        node.phase = "following"
+        return 0
+
+    def hook() -> None:
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        asyncio.run(node.run_flight(fly, on_exit=hook))
+    assert vehicle.calls == ["brake"]
+
+
 def test_a_vehicle_the_node_does_not_command_is_never_braked() -> None:
     node, vehicle = _runtime()
 

@@ -88,7 +88,8 @@ class NodeRuntime:
         """Run ``fly`` (its exit code is returned) with the ``beside`` loops as tasks next to it, started in
         that order and cancelled when it ends. On every exit, ``on_exit`` runs, then a vehicle the node
         ``commands_vehicle`` (a passive master's does not: a person flies it) is braked unless its phase is
-        landing or landed (:func:`swarm_follow.nodes.common.brake_safely`, which never raises)."""
+        landing or landed (:func:`swarm_follow.nodes.common.brake_safely`, which never raises), even if the
+        hook raised."""
         try:
             async with asyncio.TaskGroup() as tg:
                 tasks = [tg.create_task(loop()) for loop in beside]
@@ -98,7 +99,9 @@ class NodeRuntime:
                     for task in tasks:
                         task.cancel()
         finally:
-            if on_exit is not None:
-                on_exit()
-            if commands_vehicle and self.phase not in LANDED_PHASES:
-                await brake_safely(self.io.vehicle)
+            try:
+                if on_exit is not None:
+                    on_exit()
+            finally:  # an exit hook that fails still leaves the vehicle braking
+                if commands_vehicle and self.phase not in LANDED_PHASES:
+                    await brake_safely(self.io.vehicle)
