@@ -346,6 +346,10 @@ def wrap_pi(angle_rad: Any) -> Any:
     ``(a + π) mod 2π − π``, with its one rounding case folded: an angle a hair below −π (mod 2π) makes the
     remainder round up to 2π, i.e. +π, which is returned as −π. Not validated (NaN stays NaN), and about as
     cheap as the expression for a float: the estimators wrap every packet's heading.
+
+    Exactly ±π does occur: a pilot track's yaw of ±180° (``math.radians(180.0) == math.pi``), and the course
+    :func:`track_rad` of a due-south velocity (east exactly 0, as a cm/s telemetry velocity often is): both
+    wrap to −π.
     """
     if isinstance(angle_rad, np.ndarray):
         wrapped = np.remainder(angle_rad + math.pi, _TWO_PI) - math.pi

@@ -303,6 +303,9 @@ def test_wrap_pi_is_the_one_convention_minus_pi_kept_plus_pi_folded() -> None:
     assert out[1] == out[3] == -math.pi
     assert np.array_equal(out[[0, 2, 4]], (arr[[0, 2, 4]] + math.pi) % (2.0 * math.pi) - math.pi)
     assert math.isnan(wrap_pi(math.nan))  # not validated: NaN stays NaN
+    # where exactly ±π comes from in flight: a yaw of ±180° in a pilot track, a due-south course
+    assert wrap_pi(math.radians(180.0)) == wrap_pi(math.radians(-180.0)) == -math.pi
+    assert track_rad(-5.0, 0.0) == math.pi and wrap_pi(track_rad(-5.0, 0.0)) == -math.pi
     assert np.isnan(wrap_pi(np.array([math.nan, 0.0]))[0])
 
 
