@@ -6,7 +6,8 @@ from __future__ import annotations
 import math
 
 from swarm_follow.core.geo import body_rates_rad_s
-from swarm_follow.sim.state import CopterMode, CopterState, wrap_pi
+from swarm_follow.sim.follow import wrap_pi
+from swarm_follow.sim.state import CopterMode, CopterState
 
 GRAVITY_M_S2 = 9.80665
 DRAG_MOMENTUM_PER_S = 0.241

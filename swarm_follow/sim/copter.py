@@ -19,6 +19,7 @@ import numpy as np
 
 from swarm_follow.core.geo import LocalFrame
 from swarm_follow.core.shaping import sqrt_controller
+from swarm_follow.sim.follow import wrap_pi
 from swarm_follow.sim.mission_items import (
     CMD_NAV_LAND,
     CMD_NAV_RETURN_TO_LAUNCH,
@@ -39,7 +40,6 @@ from swarm_follow.sim.state import (
     ModeTargets,
     StatusText,
     Truth,
-    wrap_pi,
 )
 from swarm_follow.sim.tilt_yaw import TiltYawDisturbance
 

@@ -195,12 +195,15 @@ def shape_angle_vel_accel(
 ) -> float:
     """``shape_angle_vel_accel`` (no rate limit): the new angular acceleration towards ``angle_input``."""
     stopping_time_s = abs(angle_vel / accel_max)
-    error = _wrap_pi(angle_input - angle - angle_vel * stopping_time_s) + angle_vel * stopping_time_s
+    error = wrap_pi(angle_input - angle - angle_vel * stopping_time_s) + angle_vel * stopping_time_s
     vel_target = sqrt_controller(error, 0.5 * jerk_max / accel_max, 0.5 * accel_max, dt_s) + angle_vel_input
     return shape_vel_accel(vel_target, 0.0, angle_vel, angle_accel, -accel_max, accel_max, jerk_max, dt_s)
 
 
-def _wrap_pi(angle_rad: float) -> float:
+def wrap_pi(angle_rad: float) -> float:
+    """AP_Math's ``wrap_PI``: an angle wrapped to (−π, π], ArduPilot's convention, which the simulated
+    copter's own angles (and so its ATTITUDE.yaw) follow as ArduCopter's do. The project's own code wraps
+    with :func:`swarm_follow.core.geo.wrap_pi`, to [−π, π); the two differ only at exactly ±π."""
     a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
     if a <= 0.0:
         a += 2.0 * math.pi
@@ -434,7 +437,7 @@ class LeadFollower:
             e_dt_s,
         )
         heading += rate * e_dt_s + accel * half_dt2
-        self.estimate_heading_rad = _wrap_pi(heading)
+        self.estimate_heading_rad = wrap_pi(heading)
         self.estimate_heading_rate_rad_s = rate + accel * e_dt_s
         self.estimate_heading_acc_rad_s2 = accel
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import math
 
+from swarm_follow.sim.follow import wrap_pi
 from swarm_follow.sim.poscontrol import PositionControl
-from swarm_follow.sim.state import AutoYaw, CopterMode, GuidedTarget, ModeTargets, wrap_pi
+from swarm_follow.sim.state import AutoYaw, CopterMode, GuidedTarget, ModeTargets
 
 # type_mask bits (POSITION_TARGET_TYPEMASK)
 MASK_POS_IGNORE = 0x007

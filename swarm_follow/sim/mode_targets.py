@@ -7,9 +7,10 @@ import math
 
 from swarm_follow.core.shaping import sqrt_controller
 from swarm_follow.sim import follow as ap_follow
+from swarm_follow.sim.follow import wrap_pi
 from swarm_follow.sim.guided import GuidedMode
 from swarm_follow.sim.scurve import StraightSCurve
-from swarm_follow.sim.state import SEVERITY_INFO, AutoYaw, ModeTargets, wrap_pi
+from swarm_follow.sim.state import SEVERITY_INFO, AutoYaw, ModeTargets
 
 
 class NavigationModes(GuidedMode):

@@ -81,14 +81,6 @@ class HomeChanged:
 CopterEvent = StatusText | MissionItemReached | MissionCurrentChanged | HomeChanged
 
 
-def wrap_pi(angle_rad: float) -> float:
-    """Scalar wrap to (−π, π] (a fast scalar twin of ``geo.wrap_pi``)."""
-    a = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
-
-
 @dataclass
 class GuidedTarget:
     """The GUIDED sub-mode and target, as ArduCopter's ModeGuided keeps it."""

@@ -9,8 +9,9 @@ from typing import Any
 from swarm_follow.sim.endpoint import telemetry
 from swarm_follow.sim.endpoint.channel import M
 from swarm_follow.sim.endpoint.streams import Streams
+from swarm_follow.sim.follow import wrap_pi
 from swarm_follow.sim.mission_items import GLOBAL_FRAMES, LOCAL_FRAMES
-from swarm_follow.sim.state import CopterMode, wrap_pi
+from swarm_follow.sim.state import CopterMode
 
 FORCE_ARM_MAGIC = 21196
 
