@@ -19,6 +19,8 @@ KEY_FILE_ENV = "SWARM_FOLLOW_KEY_FILE"
 """Environment variable naming the pre-shared key file when ``--key-file`` is not given."""
 MAX_KEY_FILE_BYTES = 4096
 """A key file larger than this (4 KiB) is refused."""
+MAX_PARAMS_BYTES = 1_000_000
+"""A parameters file larger than this is refused before it is read."""
 
 
 class CliError(Exception):
@@ -59,13 +61,31 @@ def load_law_params(controller: str, params_file: Path | None, pairs: list[str] 
     """``--controller-params FILE`` then ``--controller-param NAME=VALUE`` (which wins)."""
     out: dict[str, float] = {}
     if params_file is not None:
-        from swarm_follow.core.lawparams import LawParamsError, load_controller_params
+        from swarm_follow.core.lawparams import LawParamsError, parse_controller_params
 
         try:
-            out = load_controller_params(params_file, controller)
+            out = parse_controller_params(read_params_file(params_file), controller, str(params_file))
         except LawParamsError as exc:
             fail(f"--controller-params: {exc}")
     return {**out, **parse_params("--controller-param", pairs)}
+
+
+def read_params_file(path: Path) -> str:
+    """The text of a law parameters file (parsed by :func:`swarm_follow.core.lawparams.parse_controller_params`).
+
+    Raises :class:`~swarm_follow.core.lawparams.LawParamsError` for a missing/unreadable file, one over
+    :data:`MAX_PARAMS_BYTES` or one not UTF-8 text.
+    """
+    from swarm_follow.core.lawparams import LawParamsError
+
+    try:
+        if path.stat().st_size > MAX_PARAMS_BYTES:
+            raise LawParamsError(f"{path}: larger than {MAX_PARAMS_BYTES} bytes, not a parameters file")
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise LawParamsError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise LawParamsError(f"{path}: not a UTF-8 text file") from None
 
 
 def parse_params(option: str, pairs: list[str] | None) -> dict[str, float]:

@@ -13,8 +13,9 @@ import pytest
 
 from swarm_follow import missions, tune
 from swarm_follow.cli import _law_params, main
+from swarm_follow.cli.checks import MAX_PARAMS_BYTES, read_params_file
 from swarm_follow.core import controllers
-from swarm_follow.core.lawparams import LawParamsError, load_controller_params
+from swarm_follow.core.lawparams import LawParamsError, parse_controller_params
 
 
 def one_error_line(capsys: pytest.CaptureFixture[str], argv: list[str], needle: str) -> None:
@@ -162,10 +163,10 @@ def test_bad_study_settings_are_refused(changes: dict[str, object], needle: str)
 def test_a_parameters_file_is_tunes_best_json_or_a_plain_object(tmp_path: Path) -> None:
     best = tmp_path / "best.json"
     best.write_text(json.dumps({"controller": "ffpid", "params": {"kp_ne": 1.2, "i_zone_m": 2}, "train": {}}))
-    assert load_controller_params(best, "ffpid") == {"kp_ne": 1.2, "i_zone_m": 2.0}
+    assert _law_params("ffpid", best, None) == {"kp_ne": 1.2, "i_zone_m": 2.0}
     plain = tmp_path / "plain.json"
     plain.write_text('{"prediction_s": 0.5}')
-    assert load_controller_params(plain, "pid") == {"prediction_s": 0.5}
+    assert _law_params("pid", plain, None) == {"prediction_s": 0.5}
     # --controller-param wins over the file
     assert _law_params("ffpid", best, ["kp_ne=0.9"]) == {"kp_ne": 0.9, "i_zone_m": 2.0}
 
@@ -182,14 +183,25 @@ def test_a_parameters_file_is_tunes_best_json_or_a_plain_object(tmp_path: Path) 
         ('{"params": [1]}', "ffpid", "'params' must be an object"),
     ],
 )
-def test_bad_parameters_files_are_one_line_errors(
-    tmp_path: Path, text: str, controller: str, needle: str
-) -> None:
-    path = tmp_path / "p.json"
-    path.write_text(text)
+def test_bad_parameters_files_are_one_line_errors(text: str, controller: str, needle: str) -> None:
     with pytest.raises(LawParamsError, match=needle) as info:
-        load_controller_params(path, controller)
-    assert "\n" not in str(info.value)
+        parse_controller_params(text, controller, "p.json")
+    assert "\n" not in str(info.value) and str(info.value).startswith("p.json:")
+
+
+def test_unreadable_parameters_files_are_one_line_errors(tmp_path: Path) -> None:
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(b"\xff\xfe{}")
+    large = tmp_path / "large.json"
+    large.write_text(" " * (MAX_PARAMS_BYTES + 1))
+    for path, needle in [
+        (tmp_path / "missing.json", "cannot read"),
+        (binary, "not a UTF-8 text file"),
+        (large, f"larger than {MAX_PARAMS_BYTES} bytes"),
+    ]:
+        with pytest.raises(LawParamsError, match=needle) as info:
+            read_params_file(path)
+        assert str(info.value).startswith(f"{path}:") and "\n" not in str(info.value)
 
 
 def test_run_and_node_follower_refuse_a_bad_parameters_file_in_one_line(
@@ -287,7 +299,7 @@ def test_a_study_writes_its_outputs_resumes_and_gives_the_same_trials_on_ray(tmp
     report = (local / tune.REPORT_MD).read_text()
     assert "held-out" in report and "phase margin" in report
     # The parameters file flies: run accepts it (validated with the law).
-    assert load_controller_params(local / tune.BEST_JSON, "ffpid") == best["params"]
+    assert _law_params("ffpid", local / tune.BEST_JSON, None) == best["params"]
 
     # The same two runs on Ray: the same trials, the same best, the same held-out figures.
     tune.run_tune(small_study(tmp_path, 2), ray_dir, executor="ray", workers=2, quiet=True)
