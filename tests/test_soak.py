@@ -5,17 +5,16 @@ not on the nodes' beliefs), zero crashes, memory flat."""
 from __future__ import annotations
 
 import asyncio
-import itertools
 import math
 import os
 import random
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from swarm_follow import transport
+from swarm_follow.bench.faults import mission_separation_m
 from swarm_follow.runner import RunSettings, fly_virtual
 
 DURATION_S = 1800.0
@@ -59,12 +58,10 @@ def test_soak_five_followers_thirty_minutes_lossy(tmp_path: Path) -> None:
         page_mb = os.sysconf("SC_PAGE_SIZE") / 1e6
         while True:
             await asyncio.sleep(0.5)
-            master = nodes.get("master")
-            if master is None or master.phase != "mission":
+            separation_m = mission_separation_m(world, nodes)
+            if separation_m is None:
                 continue
-            positions = [np.array(world.world_ned(i)) for i in range(len(world.vehicles))]
-            for a, b in itertools.combinations(positions, 2):
-                samples["min_distance_m"] = min(samples["min_distance_m"], float(np.linalg.norm(a - b)))
+            samples["min_distance_m"] = min(samples["min_distance_m"], separation_m)
             minute = int(asyncio.get_running_loop().time() // 60)
             if minute != samples.get("minute"):
                 samples["minute"] = minute

@@ -64,6 +64,16 @@ def _silences(
     return inject
 
 
+def mission_separation_m(world: Any, nodes: dict[str, Any]) -> float | None:
+    """The true distance between the two closest vehicles of ``world`` now, once the master flies its
+    mission (None before: on the ground the vehicles stand their spacing apart, or closer)."""
+    master = nodes.get("master")
+    if master is None or master.phase != "mission":
+        return None
+    positions = [np.array(world.world_ned(i)) for i in range(len(world.vehicles))]
+    return min(float(np.linalg.norm(a - b)) for a, b in itertools.combinations(positions, 2))
+
+
 def fly_case(case: FaultCase) -> dict[str, Any]:
     """Fly one case; its row of the table."""
     truth: dict[str, float] = {"min_separation_m": math.inf}
@@ -74,12 +84,9 @@ def fly_case(case: FaultCase) -> dict[str, Any]:
         try:
             while True:
                 await asyncio.sleep(0.2)
-                master = nodes.get("master")
-                if master is None or master.phase != "mission":
-                    continue
-                positions = [np.array(world.world_ned(i)) for i in range(len(world.vehicles))]
-                for a, b in itertools.combinations(positions, 2):
-                    truth["min_separation_m"] = min(truth["min_separation_m"], float(np.linalg.norm(a - b)))
+                separation_m = mission_separation_m(world, nodes)
+                if separation_m is not None:
+                    truth["min_separation_m"] = min(truth["min_separation_m"], separation_m)
         finally:
             for task in tasks:
                 task.cancel()

@@ -415,13 +415,18 @@ class SitlSwarm:
         while not self._all_listening(deadline_s, limit_s):
             time.sleep(0.05)
 
-    def stop_now(self, grace_s: float = 5.0) -> None:
-        """SIGTERM every instance's process group, SIGKILL whatever is left after ``grace_s``. Idempotent."""
+    def _terminate_running(self) -> list[SitlInstance]:
+        """SIGTERM the process group of every instance still running; those instances."""
         running = [i for i in self.instances if i.process is not None and i.process.poll() is None]
         for inst in running:
             assert inst.process is not None
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(inst.process.pid, signal.SIGTERM)
+        return running
+
+    def stop_now(self, grace_s: float = 5.0) -> None:
+        """SIGTERM every instance's process group, SIGKILL whatever is left after ``grace_s``. Idempotent."""
+        running = self._terminate_running()
         deadline_s = time.monotonic() + grace_s
         for inst in running:
             assert inst.process is not None
@@ -437,11 +442,7 @@ class SitlSwarm:
 
     async def stop(self, grace_s: float = 5.0) -> None:
         """:meth:`stop_now` without blocking the event loop."""
-        running = [i for i in self.instances if i.process is not None and i.process.poll() is None]
-        for inst in running:
-            assert inst.process is not None
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(inst.process.pid, signal.SIGTERM)
+        running = self._terminate_running()
         deadline_s = time.monotonic() + grace_s
         while any(i.alive() for i in running) and time.monotonic() < deadline_s:
             await asyncio.sleep(0.05)
