@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -50,6 +51,28 @@ def _run_folder(tmp_path: Path) -> Path:
     return folders[0]
 
 
+def _signal_mid_run(
+    args: list[str], target: Callable[[int], int | None], sig: signal.Signals, what: str
+) -> tuple[int, str, str]:
+    """Start ``args`` (a ``swarm-follow run``); poll ``target(run's pid)`` once a second for up to 120 s
+    until it names the process to send ``sig``; then the run's exit code, stdout and stderr."""
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        pid: int | None = None
+        while time.monotonic() < deadline and pid is None:
+            time.sleep(1.0)
+            pid = target(proc.pid)
+        assert pid is not None, what
+        os.kill(pid, sig)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, out, err
+
+
 def test_run_linear_two_followers(tmp_path: Path) -> None:
     proc = subprocess.run(_run_args(tmp_path, 2), capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -77,24 +100,15 @@ def test_run_linear_two_followers(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_brakes_every_follower_and_leaves_nothing(tmp_path: Path) -> None:
-    proc = subprocess.Popen(_run_args(tmp_path, 2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        following = False
-        while time.monotonic() < deadline and not following:
-            time.sleep(1.0)
-            logs = list(tmp_path.glob("*/follower_*.csv"))
-            if len(logs) == 2:
-                phases = [pd.read_csv(p)["phase"].astype(str) for p in logs if p.stat().st_size > 200]
-                following = len(phases) == 2 and all((ph == "following").any() for ph in phases)
-        assert following, "followers never started following"
-        os.kill(proc.pid, signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, out + err
+    def following(run_pid: int) -> int | None:
+        logs = list(tmp_path.glob("*/follower_*.csv"))
+        phases = [pd.read_csv(p)["phase"].astype(str) for p in logs if p.stat().st_size > 200]
+        return run_pid if len(phases) == 2 and all((ph == "following").any() for ph in phases) else None
+
+    code, out, err = _signal_mid_run(
+        _run_args(tmp_path, 2), following, signal.SIGINT, "followers never started following"
+    )
+    assert code == 130, out + err
     folder = _run_folder(tmp_path)
     for name in ("follower_2", "follower_3"):
         text = (folder / "logs" / f"{name}.log").read_text()
@@ -123,26 +137,20 @@ def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> N
     runs = tmp_path / "runs"
     args = [*_run_args(runs, 2), "--mission", str(mission)]
     base_port = int(args[args.index("--base-port") + 1])
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        victim: int | None = None
-        while time.monotonic() < deadline and victim is None:
-            time.sleep(1.0)
-            logs = list(runs.glob("*/follower_3.csv"))
-            masters = list(runs.glob("*/master.csv"))  # killed once the mission is under way: mid-flight
-            if (logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any()
-                    and masters and (pd.read_csv(masters[0])["phase"] == "mission").any()):  # fmt: skip
-                connect = f"tcp:127.0.0.1:{base_port + 20}"
-                victim = next(pid for pid, argv in _command_lines() if connect in argv and "follower" in argv)
-        assert victim is not None, "follower 3 never started following"
-        os.kill(victim, signal.SIGKILL)
-        out, err = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 1, out + err
+    connect = f"tcp:127.0.0.1:{base_port + 20}"
+
+    def follower_3_mid_flight(_run_pid: int) -> int | None:
+        logs = list(runs.glob("*/follower_3.csv"))
+        masters = list(runs.glob("*/master.csv"))  # killed once the mission is under way: mid-flight
+        if (logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any()
+                and masters and (pd.read_csv(masters[0])["phase"] == "mission").any()):  # fmt: skip
+            return next(pid for pid, argv in _command_lines() if connect in argv and "follower" in argv)
+        return None
+
+    code, out, err = _signal_mid_run(
+        args, follower_3_mid_flight, signal.SIGKILL, "follower 3 never started following"
+    )
+    assert code == 1, out + err
     folder = _run_folder(runs)
     summary = json.loads((folder / "summary.json").read_text())
     assert summary["nodes_died"]["follower_3"]["exit_code"] == -9

@@ -129,28 +129,23 @@ def test_targets_met_and_not_met() -> None:
 
 
 def test_mission_report_flags_physics_limited_missions() -> None:
+    missions = [  # mission, RMS error m, slot speed max m/s, slot acceleration max m/s², time above 12 m/s
+        ("zigzag", 0.8, 6.0, 2.0, 0.0),
+        ("rotation", 9.0, 13.1, 3.4, 20.0),
+    ]
     rows = pd.DataFrame(
         [
             _row(
                 "ffpid",
-                0.8,
+                rms_m,
                 period_s=0.1,
                 followers=3,
-                mission="zigzag",
-                slot_speed_max_m_s=6.0,
-                slot_accel_max_m_s2=2.0,
-                time_above_speed_limit_s=0.0,
-            ),
-            _row(
-                "ffpid",
-                9.0,
-                period_s=0.1,
-                followers=3,
-                mission="rotation",
-                slot_speed_max_m_s=13.1,
-                slot_accel_max_m_s2=3.4,
-                time_above_speed_limit_s=20.0,
-            ),
+                mission=mission,
+                slot_speed_max_m_s=speed_m_s,
+                slot_accel_max_m_s2=accel_m_s2,
+                time_above_speed_limit_s=above_s,
+            )
+            for mission, rms_m, speed_m_s, accel_m_s2, above_s in missions
         ]
     )
     report = bench.mission_report(rows).set_index("mission")

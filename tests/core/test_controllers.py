@@ -101,12 +101,16 @@ class LaggedCopter:
     def step(self, t_s: float, dt_s: float) -> None:
         while self._queue and self._queue[0][0] <= t_s + 1e-9:
             self._cmd = self._queue.pop(0)[1]
-        acc = (self._cmd - self.vel) / self.tau_s
+        acc = (self._cmd - self.vel) / self.tau_s + self.feed_forward(t_s)
         norm = float(np.linalg.norm(acc))
         if norm > self.accel_max:
             acc *= self.accel_max / norm
         self.vel = self.vel + acc * dt_s
         self.pos = self.pos + self.vel * dt_s
+
+    def feed_forward(self, t_s: float) -> np.ndarray:
+        """The acceleration added to the velocity loop's (none: the plant takes velocities only)."""
+        return np.zeros(3)
 
 
 MasterFn = Callable[[float], MasterEstimate]
@@ -471,17 +475,10 @@ class AccelFeedForwardCopter(LaggedCopter):
     def command_accel(self, t_s: float, acc: np.ndarray) -> None:
         self._acc_queue.append((t_s + self.delay_s, acc))
 
-    def step(self, t_s: float, dt_s: float) -> None:
+    def feed_forward(self, t_s: float) -> np.ndarray:
         while self._acc_queue and self._acc_queue[0][0] <= t_s + 1e-9:
             self._acc = self._acc_queue.pop(0)[1]
-        while self._queue and self._queue[0][0] <= t_s + 1e-9:
-            self._cmd = self._queue.pop(0)[1]
-        acc = (self._cmd - self.vel) / self.tau_s + self._acc
-        norm = float(np.linalg.norm(acc))
-        if norm > self.accel_max:
-            acc *= self.accel_max / norm
-        self.vel = self.vel + acc * dt_s
-        self.pos = self.pos + self.vel * dt_s
+        return self._acc
 
 
 def test_ffpid_accel_command_sends_the_slot_acceleration_and_tracks_turns() -> None:

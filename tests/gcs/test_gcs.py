@@ -89,6 +89,14 @@ async def confirm(pilot: Pilot[int], key: str, answer: str = "y") -> None:
     await wait_until(pilot, lambda: not isinstance(pilot.app.screen, ConfirmScreen), 2.0, "dismissed")
 
 
+async def take_off_all(pilot: Pilot[int], app: GcsApp, world: SimWorld) -> None:
+    """Once every vehicle is connected, "arm and take off all" (confirmed) and wait until all are above 2.7 m."""
+    await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
+    await confirm(pilot, "a")
+    vehicles = range(len(world.vehicles))
+    await wait_until(pilot, lambda: all(world.truth(i).down_m < -2.7 for i in vehicles), 20.0, "airborne")
+
+
 async def test_table_shows_every_vehicle(tmp_path: Path) -> None:
     app, _world, _ = make_app(tmp_path, 3, master_sysid=1)
     async with app.run_test(size=SIZE) as pilot:
@@ -170,9 +178,7 @@ async def test_refused_arm_shows_the_refusal(tmp_path: Path) -> None:
 async def test_emergency_stop_needs_the_typed_word(tmp_path: Path) -> None:
     app, world, _ = make_app(tmp_path, 2)
     async with app.run_test(size=SIZE) as pilot:
-        await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
-        await confirm(pilot, "a")
-        await wait_until(pilot, lambda: all(world.truth(i).down_m < -2.7 for i in range(2)), 20.0, "airborne")
+        await take_off_all(pilot, app, world)
         await press(pilot, "x")
         await wait_until(pilot, lambda: isinstance(app.screen, TypedConfirmScreen), 2.0, "typed confirmation")
         await press(pilot, *"yes", "enter")  # the wrong word: nothing happens
@@ -192,9 +198,7 @@ async def test_emergency_stop_needs_the_typed_word(tmp_path: Path) -> None:
 async def test_quit_asks_while_armed_and_leaves_vehicles_alone(tmp_path: Path) -> None:
     app, world, _ = make_app(tmp_path, 2)
     async with app.run_test(size=SIZE) as pilot:
-        await wait_until(pilot, all_connected(app), 10.0, "vehicles connected")
-        await confirm(pilot, "a")
-        await wait_until(pilot, lambda: all(world.truth(i).down_m < -2.7 for i in range(2)), 20.0, "airborne")
+        await take_off_all(pilot, app, world)
         await wait_until(pilot, app.station.any_armed, 2.0, "armed seen")
         await confirm(pilot, "q", "n")
         assert app.is_running
