@@ -1,4 +1,4 @@
-"""Small helpers shared by the integration tests (free ports, process checks)."""
+"""Small helpers shared by the integration tests (free ports, process checks, short missions)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import os
 import random
 import socket
 import subprocess
+from collections.abc import Sequence
+from pathlib import Path
 
 
 def port_free(port: int, kind: int = socket.SOCK_STREAM) -> bool:
@@ -49,3 +51,21 @@ def processes_mentioning(text: str) -> list[str]:
         for line in out.splitlines()
         if text in line and not line.strip().startswith(me + " ") and "ps -eo" not in line
     ]
+
+
+Keyframe = tuple[float, float, float]
+"""A short mission's keyframe: (time_s, vel_n_m_s, vel_e_m_s)."""
+
+
+def write_velocity_mission(path: Path, keyframes: Sequence[Keyframe], comment: str = "") -> Path:
+    """A pilot track through ``keyframes`` (level, heading north), written by the production writer
+    (:func:`swarm_follow.missions.write_pilot_track`). Returns ``path``."""
+    from swarm_follow import missions
+
+    return missions.write_pilot_track(
+        path,
+        [t_s for t_s, _, _ in keyframes],
+        [(north, east, 0.0) for _, north, east in keyframes],
+        [0.0] * len(keyframes),
+        [comment] if comment else [],
+    )

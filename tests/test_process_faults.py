@@ -19,13 +19,18 @@ import pandas as pd
 import pytest
 from pymavlink import mavutil
 
-from tests.helpers import free_base_port, free_udp_port, processes_mentioning
+from tests.helpers import (
+    Keyframe,
+    free_base_port,
+    free_udp_port,
+    processes_mentioning,
+    write_velocity_mission,
+)
 
 SPEEDUP = 4.0
-MISSION = (
-    "time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg\n"
-    "0,0,0,0,0\n2,0,0,0,0\n4,4,0,0,0\n80,4,0,0,0\n82,0,4,0,0\n150,0,4,0,0\n152,0,0,0,0\n154,0,0,0,0\n"
-)
+MISSION: list[Keyframe] = [(0, 0, 0), (2, 0, 0), (4, 4, 0), (80, 4, 0), (82, 0, 4),
+                           (150, 0, 4), (152, 0, 0), (154, 0, 0)]  # fmt: skip
+"""2 s hover, 76 s north at 4 m/s, 68 s east at 4 m/s, stop."""
 
 
 class Swarm:
@@ -36,7 +41,7 @@ class Swarm:
         self.base_port = free_base_port(3)
         self.broadcast = f"127.255.255.255:{free_udp_port()}"
         self.mission = tmp_path / "mission.csv"
-        self.mission.write_text(MISSION)
+        write_velocity_mission(self.mission, MISSION)
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def _spawn(self, name: str, *args: str) -> subprocess.Popen[bytes]:

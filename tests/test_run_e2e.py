@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from tests.helpers import free_base_port, free_udp_port, processes_mentioning
+from tests.helpers import free_base_port, free_udp_port, processes_mentioning, write_velocity_mission
 
 # Bound on each follower's RMS slot error for the default law (ffpid + kalman, period 0.1 s, 50 m linear).
 # Measured here at speedup 5: 0.86–0.89 m (virtual time, no scheduling noise: 0.64 m). The bound leaves
@@ -131,9 +131,9 @@ def _command_lines() -> list[tuple[int, list[str]]]:
 def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> None:
     """Issue 16 row 10: a follower killed mid-run was listed with ordinary-looking metrics, and the separation
     figures stopped covering its still-hovering copter (item 6: now continued from the simulator's truth)."""
-    mission = tmp_path / "short.csv"
-    mission.write_text("time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg\n0,0,0,0,0\n2,0,0,0,0\n4,3,0,0,0\n20,3,0,0,0\n"
-                       "22,0,0,0,0\n24,0,0,0,0\n")  # fmt: skip
+    mission = write_velocity_mission(
+        tmp_path / "short.csv", [(0, 0, 0), (2, 0, 0), (4, 3, 0), (20, 3, 0), (22, 0, 0), (24, 0, 0)]
+    )
     runs = tmp_path / "runs"
     args = [*_run_args(runs, 2), "--mission", str(mission)]
     base_port = int(args[args.index("--base-port") + 1])

@@ -28,34 +28,17 @@ from swarm_follow.core import wire
 from swarm_follow.runner import RunSettings
 from swarm_follow.sitl import SitlSwarm
 from tests.conftest import BackendSwarm, free_sitl_base_port
-from tests.helpers import free_udp_port
+from tests.helpers import Keyframe, free_udp_port, write_velocity_mission
 from tests.test_sitl import processes_in
 
-SHORT_MISSION = """\
-# test flight: 2 s hover, ramp to 5 m/s north in 3 s, 15 s cruise, 3 s stop, 3 s hover
-time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg
-0,0,0,0,0
-2,0,0,0,0
-5,5,0,0,0
-20,5,0,0,0
-23,0,0,0,0
-26,0,0,0,0
-"""
-LONG_MISSION = """\
-# long enough to be interrupted: 2 s hover, then 2 m/s north for 400 s
-time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg
-0,0,0,0,0
-2,0,0,0,0
-4,2,0,0,0
-400,2,0,0,0
-402,0,0,0,0
-"""
+SHORT_MISSION: list[Keyframe] = [(0, 0, 0), (2, 0, 0), (5, 5, 0), (20, 5, 0), (23, 0, 0), (26, 0, 0)]
+"""The test flight: 2 s hover, ramp to 5 m/s north in 3 s, 15 s cruise, 3 s stop, 3 s hover."""
+LONG_MISSION: list[Keyframe] = [(0, 0, 0), (2, 0, 0), (4, 2, 0), (400, 2, 0), (402, 0, 0)]
+"""Long enough to be interrupted: 2 s hover, then 2 m/s north for 400 s."""
 
 
-def _mission(tmp_path: Path, text: str = SHORT_MISSION, name: str = "short.csv") -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
+def _mission(tmp_path: Path, keyframes: list[Keyframe] = SHORT_MISSION, name: str = "short.csv") -> Path:
+    return write_velocity_mission(tmp_path / name, keyframes)
 
 
 def _sitl_command_registered() -> bool:

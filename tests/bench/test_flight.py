@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from swarm_follow import bench
+from tests.helpers import Keyframe, write_velocity_mission
 
 # ----------------------------------------------------------------------------------------------- analysis
 
@@ -61,19 +62,13 @@ def test_analyse_flight_overshoot_and_slot_motion() -> None:
 
 # ----------------------------------------------------------------------------------------------- a real flight
 
-SHORT_TRACK = """# 10 s test track: north at 4 m/s, then east
-time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg
-0,0,0,0,0
-1,4,0,0,0
-6,4,0,0,0
-7,0,4,0,0
-10,0,4,0,0
-"""
+SHORT_TRACK: list[Keyframe] = [(0, 0, 0), (1, 4, 0), (6, 4, 0), (7, 0, 4), (10, 0, 4)]
+"""A 10 s test track: north at 4 m/s, then east."""
 
 
 def test_run_bench_flies_a_tiny_virtual_flight(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     track = tmp_path / "short.csv"
-    track.write_text(SHORT_TRACK)
+    write_velocity_mission(track, SHORT_TRACK)
     out = tmp_path / "bench"
     code = bench.run_bench(
         controllers=["ffpid"],
@@ -111,7 +106,7 @@ def test_run_bench_flies_a_tiny_virtual_flight(tmp_path: Path, capsys: pytest.Ca
 
 def test_resume_keeps_earlier_flights_and_flies_only_the_rest(tmp_path: Path) -> None:
     track = tmp_path / "short.csv"
-    track.write_text(SHORT_TRACK)
+    write_velocity_mission(track, SHORT_TRACK)
     kwargs: dict[str, Any] = {
         "controllers": ["ffpid"],
         "estimators": ["kalman"],

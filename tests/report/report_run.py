@@ -11,30 +11,21 @@ from functools import cache
 from pathlib import Path
 
 from swarm_follow import runner
+from tests.helpers import Keyframe, write_velocity_mission
 
 SPACING_M = 15.0
 TAKEOFF_ALT_M = 12.0
 HOME_ALT_M = 10.0
 FOLLOWERS = 1
 
-# 12 s north at 4 m/s, then 6 s east at 4 m/s (constant heading): a corner like the thesis' flight.
-MISSION_CSV = """\
-# test mission: hold, north, turn east, stop
-time_s,vel_n_m_s,vel_e_m_s,vel_d_m_s,yaw_deg
-0,0,0,0,0
-1,0,0,0,0
-3,4,0,0,0
-12,4,0,0,0
-13,0,4,0,0
-18,0,4,0,0
-20,0,0,0,0
-"""
+MISSION: list[Keyframe] = [(0, 0, 0), (1, 0, 0), (3, 4, 0), (12, 4, 0), (13, 0, 4), (18, 0, 4), (20, 0, 0)]
+"""12 s north at 4 m/s, then 6 s east at 4 m/s (constant heading): a corner like the thesis' flight."""
 
 
 def write_mission(directory: Path) -> Path:
-    path = directory / "short_corner.csv"
-    path.write_text(MISSION_CSV, encoding="utf-8")
-    return path
+    return write_velocity_mission(
+        directory / "short_corner.csv", MISSION, "test mission: hold, north, turn east, stop"
+    )
 
 
 def settings(root: Path, mission: Path, **overrides: object) -> runner.RunSettings:
