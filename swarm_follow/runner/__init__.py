@@ -27,7 +27,13 @@ from swarm_follow.runner.summary import (
     summarize,
     write_extras,
 )
-from swarm_follow.runner.virtual import VirtualResult, fly_virtual, fly_virtual_async, run_virtual_swarm
+from swarm_follow.runner.virtual import (
+    FlightResult,
+    VirtualResult,
+    fly_virtual,
+    fly_virtual_async,
+    run_virtual_swarm,
+)
 
 __all__ = [
     "EXIT_INTERRUPTED",
@@ -35,6 +41,7 @@ __all__ = [
     "GROUND_SPACING_M",
     "HOST_PAUSE_S",
     "UPV_HOME",
+    "FlightResult",
     "RealtimeRun",
     "RunSettings",
     "SwarmPlan",

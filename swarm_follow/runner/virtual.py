@@ -27,17 +27,24 @@ _log = logging.getLogger("swarm_follow.runner")
 
 
 @dataclass
-class VirtualResult:
-    """What a virtual-time flight leaves: the logs as frames, the summary, the node statistics."""
+class FlightResult:
+    """What a flight of in-process nodes leaves: the logs as frames, the summary, the node statistics."""
 
     master: pd.DataFrame
     followers: dict[str, pd.DataFrame]
     summary: dict[str, dict[str, Any]]
     follower_stats: dict[str, Any]
-    sim_time_s: float
     wall_time_s: float
     exit_codes: dict[str, int]
-    """Per node; :data:`EXIT_TIME_LIMIT` for a node still flying when the time limit was reached."""
+    """Per node; :data:`EXIT_TIME_LIMIT` for a node still flying when a virtual flight's time limit was
+    reached."""
+
+
+@dataclass
+class VirtualResult(FlightResult):
+    """What a virtual-time flight leaves: a :class:`FlightResult`, its simulated time and the world's truth."""
+
+    sim_time_s: float
     time_limit_s: float | None = None
     """The simulated-time limit, when the flight hit it (else None)."""
     interrupted: bool = False

@@ -15,23 +15,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from dataclasses import dataclass
 from typing import Any
 
-import pandas as pd
-
 from swarm_follow import missions, transport
-from swarm_follow.runner import RunSettings, make_node, memory_logs_frames, plan_swarm
-
-
-@dataclass
-class FlightResult:
-    master: pd.DataFrame
-    followers: dict[str, pd.DataFrame]
-    summary: dict[str, dict[str, Any]]
-    exit_codes: dict[str, int]
-    wall_time_s: float
-    follower_stats: dict[str, Any]
+from swarm_follow.runner import FlightResult, RunSettings, make_node, memory_logs_frames, plan_swarm
 
 
 async def fly_swarm(

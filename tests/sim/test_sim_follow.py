@@ -83,6 +83,9 @@ def _take(f: LeadFollower, lead: LeadPosition, now_ms: int, sender: int = 1, own
 
 
 def test_defaults_and_types_are_ap_follows_var_info() -> None:
+    # An independent copy of sim/params.py's FOLL_* rows on purpose: it pins ArduPilot's documented
+    # defaults and types (AP_Follow's var_info), so that a change to the simulator's table is a deliberate
+    # change here too, not a test that agrees with whatever the table says.
     expected = {
         "FOLL_ENABLE": (0, ParamType.INT8),
         "FOLL_SYSID": (0, ParamType.INT16),
@@ -503,10 +506,10 @@ def test_virtual_run_with_ardupilot_follow_on_the_embedded_simulator(tmp_path: P
     the left. Measured: RMS 0.43 m, p95 0.96 m, max 1.03 m; 0.59 / 1.25 / 1.42 m with main's drag model
     (f7f0d19); SITL: 0.53 / 1.13 / 1.27 m. Bounds ~1.5–2×."""
     from swarm_follow.runner import RunSettings, fly_virtual
+    from tests.helpers import write_velocity_mission
     from tests.test_sitl_flight import SHORT_MISSION
 
-    mission = tmp_path / "short.csv"
-    mission.write_text(SHORT_MISSION)
+    mission = write_velocity_mission(tmp_path / "short.csv", SHORT_MISSION)
     settings = RunSettings(
         followers=1, controller="ardupilot-follow", mission=str(mission), log_root=tmp_path / "runs"
     )
