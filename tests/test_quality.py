@@ -54,3 +54,35 @@ def test_no_import_cycles() -> None:
         }
     )
     assert cycles == [], cycles
+
+
+FILE_MODULES = {"os", "pathlib", "io", "shutil", "tempfile", "glob"}
+FILE_METHODS = {"read_text", "read_bytes", "write_text", "write_bytes", "open", "stat", "unlink", "mkdir"}
+
+
+def test_the_core_does_no_file_io() -> None:
+    """Issue 13 item 1: swarm_follow.core imports no file-system module and calls no ``open`` or path I/O
+    method; the shell reads files and hands the core their text (``cli.checks.read_key_file``,
+    ``cli.checks.read_params_file``)."""
+    import ast
+
+    found = []
+    for path in sorted((ROOT / "swarm_follow" / "core").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [alias.name.split(".")[0] for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module.split(".")[0]]
+            elif isinstance(node, ast.Call):
+                func = node.func
+                if isinstance(func, ast.Name) and func.id == "open":
+                    names = ["open()"]
+                elif isinstance(func, ast.Attribute) and func.attr in FILE_METHODS:
+                    names = [f".{func.attr}()"]
+            found += [
+                f"{path.relative_to(ROOT)}:{node.lineno}: {name}"
+                for name in names
+                if name in FILE_MODULES or name.endswith("()")
+            ]
+    assert found == [], found
