@@ -7,7 +7,7 @@ the same metrics as ``swarm-follow run``. It serves measurements (the ``ardupilo
 the CLI knows it, step responses) and tests; ``swarm-follow run`` itself runs one process per drone.
 
 ``settings.controller == "ardupilot-follow"`` flies the followers with
-:func:`swarm_follow.nodes.ardupilot_follow.run_ardupilot_follow` (ArduPilot's FOLLOW mode).
+:class:`swarm_follow.nodes.ardupilot_follow.FollowBaseline` (ArduPilot's FOLLOW mode, the follower node's strategy).
 """
 
 from __future__ import annotations
