@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm_follow import missions
 from swarm_follow.core.geo import euler_yaw_rate_rad_s
 from swarm_follow.sim.copter import (
     CopterError,
@@ -392,3 +393,55 @@ def test_guid_timeout_at_or_below_zero_is_the_minimum_and_angle_max_out_of_range
     assert c.prearm_failure() == "Check ANGLE_MAX"
     c.set_param("ANGLE_MAX", 3000)
     assert c.arm()
+
+
+def test_auto_flies_a_square_as_ac_wpnav_does_s_curve_legs_blended_at_the_corners() -> None:
+    """upv_square (100 m square at 20 m, WPNAV_SPEED 10 m/s): the legs are AC_WPNav's S-curves, blended at
+    each fast waypoint, so the copter never stops at a corner, brakes into it in about 3 s and cruises just
+    below WPNAV_SPEED. ArduCopter SITL V4.7.0-dev flew this mission (2026-12-17) with legs at 9.80–9.85 m/s,
+    corners at 2.9–3.4 m/s and 2.5–3 s from 9 m/s to the corner's slowest; the earlier model (a position
+    target on each waypoint) slowed at 1.5 m/s² for 5 s into each corner, down to 2.3 m/s."""
+    mission = missions.load_mission(missions.find_mission("upv_square"))
+    assert isinstance(mission, missions.WaypointMission)
+    home = mission.home
+    c = SimCopter(home.lat_deg, home.lon_deg, home.alt_m)
+    c.step(DT)
+    fields = (
+        "seq",
+        "frame",
+        "command",
+        "param1",
+        "param2",
+        "param3",
+        "param4",
+        "x",
+        "y",
+        "z",
+        "autocontinue",
+    )
+    c.set_mission([MissionItem(**{k: it[k] for k in fields}) for it in mission.mission_items_int()])
+    assert c.set_mode(CopterMode.GUIDED) and c.arm() and c.set_mode(CopterMode.AUTO)
+    times, speeds, items = [], [], []
+    for _ in range(round(150 / DT)):
+        c.step(DT)
+        times.append(c.time_s)
+        speeds.append(math.hypot(c.vel[0], c.vel[1]))
+        items.append(c.mission_current)
+    t, v, item = np.array(times), np.array(speeds), np.array(items)
+    waypoints = [i.seq for i in mission.items if i.command == 16 and i.seq > 0]
+    corners = waypoints[:-1]  # each of these is passed on the way to the next waypoint (a fast waypoint)
+    assert len(corners) >= 3
+    for wp in corners:
+        # the corner: from the last time at 9 m/s on the way to this waypoint to the slowest of its turn
+        leg = (item == wp) | (item == wp + 1)
+        turn = np.nonzero(leg & (np.r_[False, item[1:] != item[:-1]]) & (item == wp + 1))[0]
+        assert turn.size == 1, wp
+        k = turn[0]
+        window = slice(max(k - round(6 / DT), 0), k + round(4 / DT))
+        slowest = window.start + int(np.argmin(v[window]))
+        assert 2.5 <= v[slowest] <= 4.0, (wp, v[slowest])  # never stops at a fast waypoint
+        fast = np.nonzero(v[: slowest + 1] >= 9.0)[0]
+        assert fast.size and t[slowest] - t[fast[-1]] <= 3.5, (wp, t[slowest] - t[fast[-1]])
+        cruise = v[window.start - round(4 / DT) : window.start] if window.start >= round(4 / DT) else v[:0]
+        if cruise.size:
+            assert 9.6 <= cruise.max() <= 10.0, (wp, cruise.max())
