@@ -240,12 +240,13 @@ async def test_ardupilot_follow_baseline(
     """ArduPilot's FOLLOW mode holds the slot from the relayed master position (sender sysid = FOLL_SYSID),
     on SITL and on the embedded simulator's FOLLOW model (same node, same relay, same flight).
 
-    Measured on the 26 s test flight, speedup 5: SITL RMS 0.53 m, max 1.27 m; embedded RMS 0.43–0.46 m,
-    max 1.05–1.14 m (0.59 / 1.42 m in virtual time with main's drag model, f7f0d19). Bounds: SITL 2.0 / 4.0 m
-    as before; embedded 1.0 / 2.0 m."""
+    Flown at speedup 2: FOLLOW dead-reckons the relayed position from the time it arrives, so host lateness
+    scaled by the speedup becomes slot error. Measured on the 26 s test flight with the host fully loaded
+    (load average 3–4, a 2-worker tune beside it), SITL RMS 2.39 m at speedup 5 (0.53 m quiet), 0.90 m at 3,
+    0.68 m at 2; embedded 0.80, 0.63, 0.63 m. Bounds: SITL 2.0 / 4.0 m; embedded 1.0 / 2.0 m."""
     from swarm_follow.sitl.flight import fly_swarm
 
-    speedup = 5.0
+    speedup = 2.0
     swarm = await swarm_backend(2, speedup=speedup)  # type: ignore[operator]
     assert isinstance(swarm, BackendSwarm)
     settings = RunSettings(
