@@ -31,6 +31,7 @@ import asyncio
 import contextlib
 import math
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -90,10 +91,18 @@ async def velocity_step(
             north_m = (math.radians(pos.lat_deg) - lat0_rad) * EARTH_RADIUS_M
             rows.append((pos.time_boot_ms / 1000.0, commanded[0], pos.vel_n_m_s, north_m))
 
+    async def wait_vehicle_time(duration_s: float) -> None:
+        # The vehicle's clock, not the host's: a loaded host runs SITL slower than ``speedup``, and a
+        # window measured in host time would end before the copter stopped. Bounded in host time.
+        start_s = rows[-1][0] if rows else first.time_boot_ms / 1000.0
+        deadline_s = time.monotonic() + 5.0 * duration_s / speedup + 5.0
+        while (not rows or rows[-1][0] < start_s + duration_s) and time.monotonic() < deadline_s:
+            await asyncio.sleep(0.05 / speedup)
+
     recorder = asyncio.create_task(record())
     try:
         vehicle.hold()
-        await asyncio.sleep(before_s / speedup)
+        await wait_vehicle_time(before_s)
         step_start_s = rows[-1][0] if rows else first.time_boot_ms / 1000.0
         n_sends = max(1, round(hold_s * rate_hz))
         for _ in range(n_sends):
@@ -102,7 +111,7 @@ async def velocity_step(
             await asyncio.sleep(1.0 / rate_hz / speedup)
         last_command_s = rows[-1][0] if rows else math.nan
         commanded[0] = 0.0  # nothing is sent any more: what the copter does now is GUID_TIMEOUT's doing
-        await asyncio.sleep(after_s / speedup)
+        await wait_vehicle_time(after_s)
     finally:
         recorder.cancel()
         with contextlib.suppress(asyncio.CancelledError, Exception):
