@@ -346,3 +346,71 @@ def test_decaying_acceleration_prediction_matches_its_ode() -> None:
     e = est.estimate(9.9 + CLOCK_DIFF_S + MIN_LATENCY_S + 1.0)
     assert e is not None
     assert e.acc_ned_m_s2[0] == pytest.approx(1.5 * math.exp(-1.0), abs=0.05)
+
+
+@pytest.mark.parametrize("with_acc", [False, True])
+@pytest.mark.parametrize("accel_decay_s", [0.0, 1.0])
+def test_scalar_kalman_equals_the_matrix_filter_on_random_packets(
+    with_acc: bool, accel_decay_s: float
+) -> None:
+    """The per-axis float filter the nodes run gives the 9-state numpy filter's numbers (rounding only)."""
+    from swarm_follow.core.estimation.kalman import KalmanEstimator, _MatrixKalmanEstimator
+
+    rng = np.random.default_rng(17)
+    scalar = KalmanEstimator(accel_decay_s=accel_decay_s)
+    matrix = _MatrixKalmanEstimator(accel_decay_s=accel_decay_s)
+    t_s = 0.0
+    for _ in range(300):
+        t_s += float(rng.choice([0.05, 0.1, 0.1, 0.2, 1.0]))
+        packet = MasterObservation(
+            master_time_s=t_s,
+            recv_time_s=t_s + CLOCK_DIFF_S + float(rng.exponential(0.03)),
+            pos_ned_m=rng.normal(0.0, 50.0, 3),
+            vel_ned_m_s=rng.normal(0.0, 5.0, 3),
+            acc_ned_m_s2=rng.normal(0.0, 2.0, 3) if with_acc else None,
+            heading_rad=float(rng.uniform(-math.pi, math.pi)),
+            heading_rate_rad_s=float(rng.normal(0.0, 0.3)),
+        )
+        scalar.update(packet)
+        matrix.update(packet)
+        now_s = t_s + CLOCK_DIFF_S + float(rng.uniform(0.0, 1.5))
+        a, b = scalar.estimate(now_s), matrix.estimate(now_s)
+        assert a is not None and b is not None
+        for field in ("pos_ned_m", "vel_ned_m_s", "acc_ned_m_s2"):
+            np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-12, atol=1e-11)
+            assert type(getattr(a, field)) is np.ndarray and getattr(a, field).shape == (3,)
+        assert a.heading_rad == pytest.approx(b.heading_rad, abs=1e-11)
+        assert a.heading_rate_rad_s == pytest.approx(b.heading_rate_rad_s, abs=1e-11)
+        assert (a.age_s, a.time_s, a.source_master_time_s) == (b.age_s, b.time_s, b.source_master_time_s)
+    assert matrix._kf is not None
+    for axis in range(3):
+        block = matrix._kf.P[3 * axis : 3 * axis + 3, 3 * axis : 3 * axis + 3]
+        upper = [block[0, 0], block[0, 1], block[0, 2], block[1, 1], block[1, 2], block[2, 2]]
+        np.testing.assert_allclose(scalar._cov[axis], upper, rtol=1e-10, atol=1e-14)
+
+
+def test_matrix_kalman_equals_filterpys_kalman_filter() -> None:
+    """The numpy reference (:class:`_Kalman`) is filterpy's ``KalmanFilter`` (Joseph-form update)."""
+    from filterpy.kalman import KalmanFilter
+
+    from swarm_follow.core.estimation.kalman import _ca_transition, _Kalman, _white_jerk_q
+
+    rng = np.random.default_rng(5)
+    h = np.eye(9)[[0, 1, 3, 4, 6, 7]]
+    r = np.diag(np.tile([0.3, 0.2], 3) ** 2)
+    ref = KalmanFilter(dim_x=9, dim_z=6)
+    ref.x = rng.normal(0.0, 10.0, (9, 1))
+    ref.P = np.diag(rng.uniform(0.1, 5.0, 9))
+    ref.H, ref.R = h, r
+    ours = _Kalman(ref.x.copy(), ref.P.copy(), h=h, r=r)
+    for _ in range(100):
+        dt_s = float(rng.choice([0.05, 0.1, 1.0]))
+        f, q = _ca_transition(dt_s), _white_jerk_q(dt_s, (0.625, 0.625, 0.3))
+        ref.F, ref.Q = f, q
+        ref.predict()
+        ours.predict(f, q)
+        z = rng.normal(0.0, 10.0, (6, 1))
+        ref.update(z)
+        ours.update(z)
+        np.testing.assert_allclose(ours.x, ref.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ours.P, ref.P, rtol=1e-12, atol=1e-14)
