@@ -110,7 +110,8 @@ class _VelocityLaw:
         raw_dt_s = None if last is None else now_s - last
         dt_s = raw_dt_s if raw_dt_s is not None and raw_dt_s >= self.min_dt_s else None
         raw = self._raw(dt_s, own, target)
-        if not np.all(np.isfinite(raw)):
+        r_n, r_e, r_d = raw.tolist()
+        if not (math.isfinite(r_n) and math.isfinite(r_e) and math.isfinite(r_d)):
             raise ControlError(f"{self.name}: non-finite command {raw.tolist()}")
         prev = self._tick.last_cmd_ned_m_s
         if prev is None:
@@ -324,17 +325,28 @@ class FfPidController(_VelocityLaw):
         return target.pos_ned_m - own.pos_ned_m
 
     def _raw(self, dt_s: float | None, own: OwnState, target: SlotTarget) -> np.ndarray:
-        error = self._error(own, target)
+        # Per component in float arithmetic (the same operations as the vector formula in the docstring).
+        error = self._error(own, target).tolist()
+        kp, ki, kd = self.kp.tolist(), self.ki.tolist(), self.kd.tolist()
         # Candidate integral, committed in _after_limit only if the command is not saturated.
         self._pending = None
-        if dt_s is not None and np.any(self.ki > 0.0):
-            inside = np.abs(error) < self.i_zone_m
-            step = np.where(inside, self.ki * error * dt_s, 0.0)
-            self._pending = np.clip(self._ff.integral_m_s + step, -self.i_limit_m_s, self.i_limit_m_s)
-        integral = self._ff.integral_m_s if self._pending is None else self._pending
-        feed_forward = target.vel_ned_m_s + self.accel_ff_s * target.acc_ned_m_s2
-        damping = self.kd * (target.vel_ned_m_s - own.vel_ned_m_s)
-        return feed_forward + self.kp * error + integral + damping
+        integral = self._ff.integral_m_s.tolist()
+        if dt_s is not None and (ki[0] > 0.0 or ki[1] > 0.0 or ki[2] > 0.0):
+            zone, limit = self.i_zone_m, self.i_limit_m_s
+            pending = []
+            for i in range(3):
+                step = ki[i] * error[i] * dt_s if abs(error[i]) < zone else 0.0
+                pending.append(min(max(integral[i] + step, -limit), limit))
+            self._pending = np.array(pending)
+            integral = pending
+        t_vel, t_acc = target.vel_ned_m_s.tolist(), target.acc_ned_m_s2.tolist()
+        o_vel, ff_s = own.vel_ned_m_s.tolist(), self.accel_ff_s.tolist()
+        return np.array(
+            [
+                t_vel[i] + ff_s[i] * t_acc[i] + kp[i] * error[i] + integral[i] + kd[i] * (t_vel[i] - o_vel[i])
+                for i in range(3)
+            ]
+        )
 
     def _after_limit(self, saturated: bool, dt_s: float | None, own: OwnState, target: SlotTarget) -> None:
         if self._pending is not None and not saturated:
@@ -344,12 +356,13 @@ class FfPidController(_VelocityLaw):
     def _accel(self, saturation: _Saturation, target: SlotTarget) -> np.ndarray | None:
         if not self.accel_command:
             return None
-        acc = target.acc_ned_m_s2.copy()
+        a_n, a_e, a_d = target.acc_ned_m_s2.tolist()
         if saturation.horizontal_speed:
-            acc[:2] = 0.0
+            a_n = a_e = 0.0
         if saturation.vertical_speed:
-            acc[2] = 0.0
-        norm = float(np.linalg.norm(acc))
+            a_d = 0.0
+        norm = math.sqrt(a_n * a_n + a_e * a_e + a_d * a_d)
         if norm > self.limits.max_accel_m_s2:
-            acc *= self.limits.max_accel_m_s2 / norm
-        return acc
+            scale = self.limits.max_accel_m_s2 / norm
+            a_n, a_e, a_d = a_n * scale, a_e * scale, a_d * scale
+        return np.array((a_n, a_e, a_d))

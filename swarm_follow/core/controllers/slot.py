@@ -17,6 +17,11 @@ class ControlError(ValueError):
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:
+    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+        n, e, d = value.tolist()  # the common case: scalar checks, no conversion
+        if math.isfinite(n) and math.isfinite(e) and math.isfinite(d):
+            return value
+        raise ControlError(f"{name} must be finite, got {value.tolist()}")
     arr = np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (3,):
         raise ControlError(f"{name} must have 3 components (N, E, D), got shape {np.shape(value)}")
@@ -128,14 +133,22 @@ def slot_target(
     c, s = math.cos(psi), math.sin(psi)
     north_m = -right_m * s + forward_m * c
     east_m = right_m * c + forward_m * s
-    r = np.array([north_m, east_m, float(offset_down_m)])
-    omega_cross_r = np.array([-rate * east_m, rate * north_m, 0.0])
-    tangential = np.array([-rate_dot * east_m, rate_dot * north_m, 0.0])
-    centripetal = np.array([-(rate**2) * north_m, -(rate**2) * east_m, 0.0])
+    down_m = float(offset_down_m)
+    # Per component, in float arithmetic: pos + r, vel + ψ̇ × r, (acc + ψ̈ × r) + ψ̇ × (ψ̇ × r).
+    pn, pe, pd = np.asarray(estimate.pos_ned_m, dtype=float).tolist()
+    vn, ve, vd = np.asarray(estimate.vel_ned_m_s, dtype=float).tolist()
+    an, ae, ad = np.asarray(estimate.acc_ned_m_s2, dtype=float).tolist()
+    rate2 = rate**2
     return SlotTarget(
-        pos_ned_m=np.asarray(estimate.pos_ned_m, dtype=float) + r,
-        vel_ned_m_s=np.asarray(estimate.vel_ned_m_s, dtype=float) + omega_cross_r,
-        acc_ned_m_s2=np.asarray(estimate.acc_ned_m_s2, dtype=float) + tangential + centripetal,
+        pos_ned_m=np.array((pn + north_m, pe + east_m, pd + down_m)),
+        vel_ned_m_s=np.array((vn + -rate * east_m, ve + rate * north_m, vd + 0.0)),
+        acc_ned_m_s2=np.array(
+            (
+                an + -rate_dot * east_m + -rate2 * north_m,
+                ae + rate_dot * north_m + -rate2 * east_m,
+                ad + 0.0 + 0.0,
+            )
+        ),
         yaw_rad=psi,
         yaw_rate_rad_s=rate,
         source_master_time_s=estimate.source_master_time_s,
@@ -156,23 +169,27 @@ class _Saturation:
 def _limit_velocity(
     vel_ned_m_s: np.ndarray, limits: CommandLimits, prev_vel_ned_m_s: np.ndarray | None, dt_s: float
 ) -> tuple[np.ndarray, _Saturation]:
-    v = np.array(vel_ned_m_s, dtype=float)
+    vn, ve, vd = np.asarray(vel_ned_m_s, dtype=float).reshape(3).tolist()
     sat_h = sat_v = sat_rate = False
-    speed_h = math.hypot(v[0], v[1])
+    speed_h = math.hypot(vn, ve)
     if speed_h > limits.max_speed_h_m_s:
-        v[:2] *= limits.max_speed_h_m_s / speed_h
+        scale = limits.max_speed_h_m_s / speed_h
+        vn, ve = vn * scale, ve * scale
         sat_h = True
     lo, hi = -limits.max_speed_up_m_s, limits.max_speed_down_m_s
-    if not lo <= v[2] <= hi:
-        v[2] = min(max(v[2], lo), hi)
+    if not lo <= vd <= hi:
+        vd = min(max(vd, lo), hi)
         sat_v = True
     if prev_vel_ned_m_s is not None and math.isfinite(limits.max_accel_m_s2):
-        delta = v - prev_vel_ned_m_s
+        pn, pe, pd = np.asarray(prev_vel_ned_m_s, dtype=float).reshape(3).tolist()
+        dn, de, dd = vn - pn, ve - pe, vd - pd
         max_step = limits.max_accel_m_s2 * max(dt_s, 0.0)
-        norm = float(np.linalg.norm(delta))
+        norm = math.sqrt(dn * dn + de * de + dd * dd)
         if norm > max_step:
-            v = prev_vel_ned_m_s + delta * (max_step / norm)
+            k = max_step / norm
+            vn, ve, vd = pn + dn * k, pe + de * k, pd + dd * k
             sat_rate = True
+    v = np.array((vn, ve, vd))
     return v, _Saturation(sat_h, sat_v, sat_rate)
 
 
