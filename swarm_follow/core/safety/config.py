@@ -29,6 +29,10 @@ class SafetyError(ValueError):
 
 
 def _vec3(value: Any, name: str) -> np.ndarray:
+    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+        n, e, d = value.tolist()  # the common case: a copy and scalar checks
+        if math.isfinite(n) and math.isfinite(e) and math.isfinite(d):
+            return value.copy()
     try:
         arr = np.array(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -246,8 +250,9 @@ class FenceBreach(Intervention):
 
 
 def _delta(after: np.ndarray, before: np.ndarray) -> tuple[float, float, float]:
-    d = after - before
-    return (float(d[0]), float(d[1]), float(d[2]))
+    a_n, a_e, a_d = after.tolist()
+    b_n, b_e, b_d = before.tolist()
+    return (a_n - b_n, a_e - b_e, a_d - b_d)
 
 
 def _home(home_ned_m: Any) -> np.ndarray:

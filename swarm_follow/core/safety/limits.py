@@ -22,15 +22,21 @@ from swarm_follow.core.safety.config import (
 __all__ = ["limit_command"]
 
 
-def _cap_speed(v: np.ndarray, config: SafetyConfig) -> np.ndarray:
+def _speed_scale(v_n: float, v_e: float, v_d: float, config: SafetyConfig) -> float:
+    """The factor (≤ 1) that brings a velocity within the speed caps, its direction kept."""
     scale = 1.0
-    speed_h = math.hypot(v[0], v[1])
+    speed_h = math.hypot(v_n, v_e)
     if speed_h > config.max_speed_h_m_s:
         scale = config.max_speed_h_m_s / speed_h
-    if v[2] > config.max_speed_down_m_s:
-        scale = min(scale, config.max_speed_down_m_s / v[2])
-    if -v[2] > config.max_speed_up_m_s:
-        scale = min(scale, config.max_speed_up_m_s / -v[2])
+    if v_d > config.max_speed_down_m_s:
+        scale = min(scale, config.max_speed_down_m_s / v_d)
+    if -v_d > config.max_speed_up_m_s:
+        scale = min(scale, config.max_speed_up_m_s / -v_d)
+    return scale
+
+
+def _cap_speed(v: np.ndarray, config: SafetyConfig) -> np.ndarray:
+    scale = _speed_scale(*v.tolist(), config)
     return v * scale if scale < 1.0 else v
 
 
@@ -78,16 +84,23 @@ def limit_command(
     if breach:
         return np.zeros(3), breach
 
-    capped = _cap_speed(v, config)
-    if not np.array_equal(capped, v):
-        out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
-    v = capped
+    scale = _speed_scale(*v.tolist(), config)
+    if scale < 1.0:  # (as _cap_speed; the common case skips building and comparing a copy)
+        capped = v * scale
+        if not np.array_equal(capped, v):
+            out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
+        v = capped
 
     max_step = config.max_accel_m_s2 * min(max(dt, 0.0), config.max_dt_s)
-    change = v - prev
-    norm = math.sqrt(float(change @ change))
+    (v_n, v_e, v_d), (p_n, p_e, p_d) = v.tolist(), prev.tolist()
+    c_n, c_e, c_d = v_n - p_n, v_e - p_e, v_d - p_d
+    norm = math.sqrt(c_n * c_n + c_e * c_e + c_d * c_d)
     if norm > max_step:
-        limited = prev + change * (max_step / norm) if norm > 0.0 else prev.copy()
+        if norm > 0.0:
+            k = max_step / norm
+            limited = np.array((p_n + c_n * k, p_e + c_e * k, p_d + c_d * k))
+        else:
+            limited = prev.copy()
         out.append(Intervention("accel_cap", None, math.nan, _delta(limited, v), f"dt {dt:.3f} s"))
         v = limited
 
@@ -134,7 +147,10 @@ def limit_command(
                 out.append(Intervention("fence", None, config.fence_radius_m - rho, _delta(new, v)))
                 v = new
 
-    capped = _cap_speed(v, config)
-    if not np.array_equal(capped, v):
-        out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
-    return capped, out
+    scale = _speed_scale(*v.tolist(), config)
+    if scale < 1.0:
+        capped = v * scale
+        if not np.array_equal(capped, v):
+            out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
+        v = capped
+    return v, out

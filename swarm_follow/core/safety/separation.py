@@ -81,14 +81,16 @@ def _peer_halfspace(
     if peer.age_s > config.peer_timeout_s:
         return None
     age_s = max(peer.age_s, 0.0)
-    vel_j = peer.vel_ned_m_s if peer.vel_ned_m_s is not None else np.zeros(3)
-    rel = peer.pos_ned_m + vel_j * age_s - pos
-    dist_m = math.sqrt(float(rel @ rel))
+    # In float arithmetic: rel = p_j + v_j·age − p, n = rel/|rel|, n·v_j.
+    vj_n, vj_e, vj_d = peer.vel_ned_m_s.tolist() if peer.vel_ned_m_s is not None else (0.0, 0.0, 0.0)
+    pj_n, pj_e, pj_d = peer.pos_ned_m.tolist()
+    p_n, p_e, p_d = pos.tolist()
+    r_n, r_e, r_d = pj_n + vj_n * age_s - p_n, pj_e + vj_e * age_s - p_e, pj_d + vj_d * age_s - p_d
+    dist_m = math.sqrt(r_n * r_n + r_e * r_e + r_d * r_d)
     if dist_m > 1e-6:
-        normal = rel / dist_m
+        n_n, n_e, n_d = r_n / dist_m, r_e / dist_m, r_d / dist_m
     else:  # co-located: a deterministic, opposite choice for the two copters of the pair
-        sign = 1.0 if own_sysid is None or own_sysid < peer.sysid else -1.0
-        normal = np.array([sign, 0.0, 0.0])
+        n_n, n_e, n_d = (1.0 if own_sysid is None or own_sysid < peer.sysid else -1.0), 0.0, 0.0
     hold_m = config.hold_distance_m
     if dist_m >= hold_m:
         allowed = brake_speed(dist_m - hold_m, config.separation_decel_m_s2, config.separation_reaction_s)
@@ -96,8 +98,10 @@ def _peer_halfspace(
             allowed *= 0.5
     else:
         allowed = -min(config.separation_push_gain_1_s * (hold_m - dist_m), config.separation_max_push_m_s)
-    along_m_s = float(normal @ vel_j)
-    return _HalfSpace(normal, along_m_s + allowed, "separation", peer.sysid, dist_m, True, along_m_s)
+    along_m_s = n_n * vj_n + n_e * vj_e + n_d * vj_d
+    return _HalfSpace(
+        np.array((n_n, n_e, n_d)), along_m_s + allowed, "separation", peer.sysid, dist_m, True, along_m_s
+    )
 
 
 def separation_correction(
@@ -129,7 +133,8 @@ def separation_correction(
         half = _peer_halfspace(pos, peer, config, own_sysid)
         if half is not None:
             cons.append(half)
-    if not any(float(h.normal @ cmd) > h.bound for h in cons):
+    c_n, c_e, c_d = cmd.tolist()
+    if not any(h.normal[0] * c_n + h.normal[1] * c_e + h.normal[2] * c_d > h.bound for h in cons):
         return cmd, []  # nothing to correct (the floor/fence rules are limit_command's job then)
     cons.extend(_environment_halfspaces(pos, home, config, landing))
     biased = cmd.copy()
