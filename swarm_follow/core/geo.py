@@ -488,6 +488,8 @@ def euler_yaw_rate_rad_s(roll_rad: Any, pitch_rad: Any, body_q_rad_s: Any, body_
 
 def _check_finite(names: tuple[str, ...], values: tuple[float, ...]) -> None:
     """GeoError naming the first non-finite value."""
+    if math.isfinite(sum(values)):  # the common case: a sum of floats is finite only if every one is
+        return
     for name, value in zip(names, values, strict=True):
         if not math.isfinite(value):
             raise GeoError(f"{name} must be finite, got {value!r}")
