@@ -22,6 +22,11 @@ from swarm_follow.core.safety.config import (
 __all__ = ["limit_command"]
 
 
+def _floats3(v: np.ndarray) -> tuple[float, float, float]:
+    n, e, d = v.tolist()
+    return n, e, d
+
+
 def _speed_scale(v_n: float, v_e: float, v_d: float, config: SafetyConfig) -> float:
     """The factor (≤ 1) that brings a velocity within the speed caps, its direction kept."""
     scale = 1.0
@@ -36,7 +41,7 @@ def _speed_scale(v_n: float, v_e: float, v_d: float, config: SafetyConfig) -> fl
 
 
 def _cap_speed(v: np.ndarray, config: SafetyConfig) -> np.ndarray:
-    scale = _speed_scale(*v.tolist(), config)
+    scale = _speed_scale(*_floats3(v), config)
     return v * scale if scale < 1.0 else v
 
 
@@ -84,7 +89,7 @@ def limit_command(
     if breach:
         return np.zeros(3), breach
 
-    scale = _speed_scale(*v.tolist(), config)
+    scale = _speed_scale(*_floats3(v), config)
     if scale < 1.0:  # (as _cap_speed; the common case skips building and comparing a copy)
         capped = v * scale
         if not np.array_equal(capped, v):
@@ -147,7 +152,7 @@ def limit_command(
                 out.append(Intervention("fence", None, config.fence_radius_m - rho, _delta(new, v)))
                 v = new
 
-    scale = _speed_scale(*v.tolist(), config)
+    scale = _speed_scale(*_floats3(v), config)
     if scale < 1.0:
         capped = v * scale
         if not np.array_equal(capped, v):
