@@ -24,6 +24,8 @@ import re
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar
 
+from swarm_follow.closing import Closing
+
 __all__ = [
     "EXECUTORS",
     "Executor",
@@ -68,7 +70,7 @@ def map_ordered(executor: Executor, fn: Callable[[T], R], items: Sequence[T]) ->
     return [out[i] for i in range(len(items))]
 
 
-class LocalExecutor:
+class LocalExecutor(Closing):
     """A pool of ``workers`` spawned processes, kept for the executor's life (1: this process)."""
 
     def __init__(self, workers: int = 2) -> None:
@@ -101,12 +103,6 @@ class LocalExecutor:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
-    def __enter__(self) -> LocalExecutor:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 def check_address(address: str) -> str:
     """A Ray cluster address: ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` (port 1..65535)."""
@@ -129,7 +125,7 @@ def _import_ray() -> Any:
     return ray
 
 
-class RayExecutor:
+class RayExecutor(Closing):
     """Ray tasks (one CPU each). ``address`` None: a local Ray of ``workers`` CPUs started here."""
 
     def __init__(self, workers: int = 2, address: str | None = None) -> None:
@@ -191,12 +187,6 @@ class RayExecutor:
         if self._started and self._ray.is_initialized():
             self._ray.shutdown()
         self._started = False
-
-    def __enter__(self) -> RayExecutor:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def make_executor(

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from swarm_follow.closing import Closing
 from swarm_follow.mavlink.link import MavlinkLink
 
 log = logging.getLogger(__name__)
@@ -45,7 +46,7 @@ _STAMP = struct.Struct(">Q")
 MAX_TIME_US = 2**64 - 1
 
 
-class TlogWriter:
+class TlogWriter(Closing):
     """Append ``(time_us, packet)`` records to a ``.tlog`` file (see the module docstring).
 
     ``TlogWriter(path)`` creates or truncates ``path`` (its folder must exist). It never raises ``OSError``
@@ -128,12 +129,6 @@ class TlogWriter:
             except OSError as exc:
                 self.failed = True
                 log.error("tlog %s: cannot close: %s", self.path, exc)
-
-    def __enter__(self) -> TlogWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def _unix_clock() -> Callable[[], int]:

@@ -21,6 +21,7 @@ import numpy as np
 if TYPE_CHECKING:  # pandas is imported where a log is read, not by a node that only writes one
     pass
 
+from swarm_follow.closing import Closing
 from swarm_follow.runlog.columns import Column, column_names
 
 log = logging.getLogger("swarm_follow.runlog")
@@ -52,7 +53,7 @@ def format_value(value: Any) -> str:
         return ""
 
 
-class CsvLog:
+class CsvLog(Closing):
     """A CSV file with a header, written a row at a time; flushed at least every ``flush_interval_s`` of
     wall time and on close. ``row()`` never raises for bad values (docs/design/runlog.md)."""
 
@@ -113,12 +114,6 @@ class CsvLog:
     def closed(self) -> bool:
         return self._file is None
 
-    def __enter__(self) -> CsvLog:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.generic):
@@ -168,7 +163,7 @@ def check_writable_dir(directory: str | Path) -> None:
         raise OSError(f"folder {os.fspath(directory)!r} is not writable: {exc.strerror or exc}") from None
 
 
-class RunFolder:
+class RunFolder(Closing):
     """A run's output directory.
 
     ``RunFolder(root, name)`` creates ``root/<UTC timestamp>_<name>/`` (``20261212T112400Z_linear``; a
@@ -224,12 +219,6 @@ class RunFolder:
         """Close every CSV log opened here."""
         for log_ in self.logs:
             log_.close()
-
-    def __enter__(self) -> RunFolder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"RunFolder({str(self.directory)!r})"

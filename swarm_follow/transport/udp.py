@@ -8,6 +8,7 @@ import contextlib
 import socket
 import struct
 
+from swarm_follow.closing import Closing
 from swarm_follow.transport.base import (
     DEFAULT_MULTICAST_INTERFACE,
     DEFAULT_QUEUE_SIZE,
@@ -20,7 +21,7 @@ from swarm_follow.transport.base import (
 )
 
 
-class UdpPublisher:
+class UdpPublisher(Closing):
     """Send datagrams to a broadcast, multicast or unicast UDP endpoint.
 
     ``multicast_interface``: the local IPv4 address whose interface multicast leaves by (default loopback).
@@ -67,17 +68,11 @@ class UdpPublisher:
             self._sock.close()
             self._sock = None
 
-    def __enter__(self) -> UdpPublisher:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         return f"UdpPublisher({self.address}:{self.port})"
 
 
-class UdpSubscriber(_SubscriberBase):
+class UdpSubscriber(_SubscriberBase, Closing):
     """Receive datagrams sent to a UDP port (see the module docstring for what is bound and joined).
 
     The socket is bound in the constructor (so it buffers from then on); it is attached to the running
@@ -167,12 +162,6 @@ class UdpSubscriber(_SubscriberBase):
             self._sock.close()
             self._sock = None
         self._queue.close()
-
-    def __enter__(self) -> UdpSubscriber:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __repr__(self) -> str:
         return f"UdpSubscriber({self.address}:{self.port}, bound {self.bind_address})"
