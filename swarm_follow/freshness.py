@@ -37,6 +37,8 @@ import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
+from swarm_follow.runlog.writing import prove_writable
+
 log = logging.getLogger("swarm_follow.freshness")
 
 PLAUSIBLE_UTC_US = 1_735_689_600_000_000
@@ -65,11 +67,8 @@ def state_path(state_dir: Path, role: str, sysid: int) -> Path:
 def check_state_dir(state_dir: Path) -> None:
     """Create the folder if needed and prove it writable; :class:`FreshnessError` otherwise."""
     state_dir = Path(state_dir)
-    probe = state_dir / f".probe-{os.getpid()}"
     try:
-        state_dir.mkdir(parents=True, exist_ok=True)
-        probe.write_bytes(b"")
-        probe.unlink()
+        prove_writable(state_dir)
     except OSError as exc:
         raise FreshnessError(
             f"replay-protection state folder {os.fspath(state_dir)!r} is not writable: {exc.strerror or exc}"

@@ -154,13 +154,18 @@ def check_writable_dir(directory: str | Path) -> None:
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise NotADirectoryError(f"{os.fspath(directory)!r} is an existing file, not a folder")
-    probe = directory / f".write-probe-{os.getpid()}"
     try:
-        directory.mkdir(parents=True, exist_ok=True)
-        probe.write_bytes(b"")
-        probe.unlink()
+        prove_writable(directory)
     except OSError as exc:
         raise OSError(f"folder {os.fspath(directory)!r} is not writable: {exc.strerror or exc}") from None
+
+
+def prove_writable(directory: Path) -> None:
+    """Create ``directory`` if needed, then write and delete a probe file in it; any ``OSError`` propagates."""
+    probe = directory / f".write-probe-{os.getpid()}"
+    directory.mkdir(parents=True, exist_ok=True)
+    probe.write_bytes(b"")
+    probe.unlink()
 
 
 class RunFolder(Closing):
