@@ -212,5 +212,7 @@ def check_laws(controller: str, estimator: str, formation: str) -> None:
         fail(f"unknown controller {controller!r}; choose one of: {', '.join(names)}")
     if estimator not in estimation.estimator_names():
         fail(f"unknown estimator {estimator!r}; choose one of: {', '.join(estimation.estimator_names())}")
-    if formation not in formations.formation_names():
-        fail(f"unknown formation {formation!r}; choose one of: {', '.join(formations.formation_names())}")
+    try:
+        formations.check_formation_name(formation)
+    except formations.FormationError as exc:
+        fail(str(exc))

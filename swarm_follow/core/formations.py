@@ -72,6 +72,7 @@ __all__ = [
     "SplitUpFormation",
     "TrailFormation",
     "body_to_ned",
+    "check_formation_name",
     "follower_slots",
     "formation_names",
     "get_formation",
@@ -447,13 +448,24 @@ def formation_names() -> list[str]:
     return list(FORMATIONS)
 
 
+def check_formation_name(name: str) -> None:
+    """:class:`FormationError` (a ``ValueError``) unless ``name`` is a registry name as written (a run's
+    ``--formation``: exact, where :func:`get_formation` also takes other cases and ``_``)."""
+    if name not in FORMATIONS:
+        raise FormationError(_unknown_formation(name))
+
+
+def _unknown_formation(name: object) -> str:
+    return f"unknown formation {name!r}; choose one of: {', '.join(FORMATIONS)}"
+
+
 def get_formation(name: str, **options: Any) -> Formation:
     """The formation called ``name`` (case-insensitive, ``_`` accepted for ``-``), built with ``options``
     (e.g. ``seed=3`` for ``random``, ``n_clusters=2`` for ``split-up``)."""
     key = name.strip().lower().replace("_", "-") if isinstance(name, str) else name
     cls = FORMATIONS.get(key) if isinstance(key, str) else None
     if cls is None:
-        raise FormationError(f"unknown formation {name!r}; choose one of: {', '.join(FORMATIONS)}")
+        raise FormationError(_unknown_formation(name))
     try:
         return cls(**options)
     except TypeError as exc:

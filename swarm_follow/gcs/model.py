@@ -112,10 +112,7 @@ class FormationSpec:
     """Formation size, master included."""
 
     def __post_init__(self) -> None:
-        if self.name not in formations.formation_names():
-            raise ValueError(
-                f"unknown formation {self.name!r}; choose one of: {', '.join(formations.formation_names())}"
-            )
+        formations.check_formation_name(self.name)
         if not (math.isfinite(self.spacing_m) and self.spacing_m > 0):
             raise ValueError(f"formation spacing must be a positive number of metres, got {self.spacing_m!r}")
         if self.n_uavs < 2:

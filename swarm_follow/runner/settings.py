@@ -136,10 +136,7 @@ class RunSettings:
 
     def validate(self) -> None:
         """Raise ValueError with one clear line for any bad setting."""
-        if self.formation not in formations.formation_names():
-            raise ValueError(
-                f"unknown formation {self.formation!r}; choose one of: {', '.join(formations.formation_names())}"
-            )
+        formations.check_formation_name(self.formation)
         if self.controller not in controllers.law_names():
             raise ValueError(
                 f"unknown controller {self.controller!r}; choose one of: "
