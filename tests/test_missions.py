@@ -231,7 +231,11 @@ BAD_CSV = [
 
 @pytest.mark.parametrize(("text", "line", "problem"), BAD_CSV)
 def test_bad_csv_gives_one_clear_line(tmp_path: Path, text: str, line: int | None, problem: str) -> None:
-    p = write(tmp_path, "bad.csv", text)
+    _assert_one_clear_line(write(tmp_path, "bad.csv", text), line, problem)
+
+
+def _assert_one_clear_line(p: Path, line: int | None, problem: str) -> None:
+    """Loading ``p`` fails with one line: ``path:line: problem`` (``path: problem`` without a line)."""
     with pytest.raises(MissionError) as info:
         load_mission(p)
     msg = str(info.value)
@@ -280,13 +284,7 @@ BAD_WPL = [
 
 @pytest.mark.parametrize(("text", "line", "problem"), BAD_WPL)
 def test_bad_waypoints_give_one_clear_line(tmp_path: Path, text: str, line: int | None, problem: str) -> None:
-    p = write(tmp_path, "bad.waypoints", text)
-    with pytest.raises(MissionError) as info:
-        load_mission(p)
-    msg = str(info.value)
-    assert "\n" not in msg
-    assert msg.startswith(f"{p}:{line}: " if line is not None else f"{p}: "), msg
-    assert problem in msg
+    _assert_one_clear_line(write(tmp_path, "bad.waypoints", text), line, problem)
 
 
 def test_missing_unknown_and_unreadable_files(tmp_path: Path) -> None:
