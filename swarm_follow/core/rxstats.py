@@ -15,19 +15,37 @@ from __future__ import annotations
 
 import collections
 import math
+from typing import Generic, TypeVar
 
 REBOOT_GAP = 1000
 """A sequence number this far below the latest one means the sender restarted."""
 
+T = TypeVar("T")
 
-class SeqStats:
-    """Packet rate and loss of one broadcast sender over a sliding window (see the module docstring)."""
 
-    def __init__(self, window_s: float = 5.0) -> None:
+class SlidingWindow(Generic[T]):
+    """``(time_s, value)`` samples, oldest first, of which ``_prune(now_s)`` keeps the last ``window_s``."""
+
+    def __init__(self, window_s: float) -> None:
         if not (math.isfinite(window_s) and window_s > 0):
             raise ValueError(f"window_s must be a positive number, got {window_s!r}")
         self.window_s = window_s
-        self._samples: collections.deque[tuple[float, int]] = collections.deque()
+        self._samples: collections.deque[tuple[float, T]] = collections.deque()
+
+    def _prune(self, now_s: float) -> None:
+        while self._samples and self._samples[0][0] < now_s - self.window_s:
+            _, value = self._samples.popleft()
+            self._forget(value)
+
+    def _forget(self, value: T) -> None:
+        """A sample's ``value`` has left the window (for a subclass's running totals)."""
+
+
+class SeqStats(SlidingWindow[int]):
+    """Packet rate and loss of one broadcast sender over a sliding window (see the module docstring)."""
+
+    def __init__(self, window_s: float = 5.0) -> None:
+        super().__init__(window_s)
         self._seen: set[int] = set()
         self._first_s: float | None = None
         self.latest_seq: int | None = None
@@ -54,10 +72,8 @@ class SeqStats:
         self._seen.add(seq)
         self.latest_seq = seq if self.latest_seq is None else max(self.latest_seq, seq)
 
-    def _prune(self, now_s: float) -> None:
-        while self._samples and self._samples[0][0] < now_s - self.window_s:
-            _, seq = self._samples.popleft()
-            self._seen.discard(seq)
+    def _forget(self, value: int) -> None:
+        self._seen.discard(value)
 
     def rate_hz(self, now_s: float) -> float:
         """Distinct packets per second over the window (0 when nothing was heard in it)."""
@@ -83,4 +99,4 @@ class SeqStats:
         return 1.0 - len(seqs) / expected
 
 
-__all__ = ["REBOOT_GAP", "SeqStats"]
+__all__ = ["REBOOT_GAP", "SeqStats", "SlidingWindow"]

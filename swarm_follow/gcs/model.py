@@ -33,13 +33,12 @@ may run off the edge).
 
 from __future__ import annotations
 
-import collections
 import math
 from dataclasses import dataclass
 from typing import Literal
 
 from swarm_follow.core import formations
-from swarm_follow.core.rxstats import REBOOT_GAP, SeqStats
+from swarm_follow.core.rxstats import REBOOT_GAP, SeqStats, SlidingWindow
 
 __all__ = [
     "REBOOT_GAP",
@@ -66,14 +65,11 @@ def link_level(age_s: float, amber_after_s: float, stale_after_s: float) -> Link
     return "ok"
 
 
-class RmsWindow:
+class RmsWindow(SlidingWindow[float]):
     """Root mean square of (time, value) samples over the last ``window_s``."""
 
     def __init__(self, window_s: float = 10.0) -> None:
-        if not (math.isfinite(window_s) and window_s > 0):
-            raise ValueError(f"window_s must be a positive number, got {window_s!r}")
-        self.window_s = window_s
-        self._samples: collections.deque[tuple[float, float]] = collections.deque()
+        super().__init__(window_s)
         self._sum_sq = 0.0
 
     def add(self, time_s: float, value: float) -> None:
@@ -82,12 +78,13 @@ class RmsWindow:
             self._samples.append((time_s, value))
             self._sum_sq += value * value
 
+    def _forget(self, value: float) -> None:
+        self._sum_sq -= value * value
+
     def _prune(self, now_s: float) -> None:
-        while self._samples and self._samples[0][0] < now_s - self.window_s:
-            _, value = self._samples.popleft()
-            self._sum_sq -= value * value
+        super()._prune(now_s)
         if not self._samples:
-            self._sum_sq = 0.0
+            self._sum_sq = 0.0  # no rounding residue once empty
 
     def count(self, now_s: float) -> int:
         """Samples in the window."""
