@@ -15,11 +15,13 @@ The virtual clock starts at 0.0 s. ``run_virtual(coro)`` is the ``asyncio.run`` 
 from __future__ import annotations
 
 import asyncio
+import functools
 import selectors
-from collections.abc import Coroutine
-from typing import Any, TypeVar
+from collections.abc import Callable, Coroutine
+from typing import Any, ParamSpec, TypeVar
 
 T = TypeVar("T")
+P = ParamSpec("P")
 
 
 class _VirtualSelector(selectors.DefaultSelector):
@@ -71,3 +73,16 @@ def run_virtual(coro: Coroutine[Any, Any, T]) -> T:
         finally:
             asyncio.set_event_loop(None)
             loop.close()
+
+
+def on_virtual_loop(fn: Callable[P, Coroutine[Any, Any, T]], doc: str) -> Callable[P, T]:
+    """The blocking twin of the coroutine function ``fn``, with ``fn``'s parameters: each call runs
+    ``fn(...)`` with :func:`run_virtual`. ``doc`` is the twin's docstring."""
+
+    @functools.wraps(fn)
+    def blocking(*args: P.args, **kwargs: P.kwargs) -> T:
+        return run_virtual(fn(*args, **kwargs))
+
+    blocking.__doc__ = doc
+    blocking.__name__ = blocking.__qualname__ = fn.__name__.removesuffix("_async")
+    return blocking

@@ -19,6 +19,7 @@ from swarm_follow import missions, runlog, transport
 from swarm_follow.runner.plan import make_node, plan_swarm
 from swarm_follow.runner.settings import EXIT_INTERRUPTED, EXIT_TIME_LIMIT, GROUND_SPACING_M, RunSettings
 from swarm_follow.runner.summary import common_frame, format_summary, memory_logs_frames, write_extras
+from swarm_follow.vtime import on_virtual_loop
 
 if TYPE_CHECKING:  # pandas loads where used
     import pandas as pd
@@ -207,23 +208,7 @@ async def fly_virtual_async(
     )
 
 
-def fly_virtual(
-    settings: RunSettings,
-    *,
-    max_sim_time_s: float | None = None,
-    bus: transport.MemoryBus | None = None,
-    during: Callable[[Any, transport.MemoryBus, dict[str, Any]], Coroutine[Any, Any, None]] | None = None,
-    keep_logs: bool = True,
-    stop_on_sigint: bool = False,
-) -> VirtualResult:
-    """:func:`fly_virtual_async` on a fresh virtual-time loop."""
-    from swarm_follow.vtime import run_virtual
-
-    flight = fly_virtual_async(
-        settings, max_sim_time_s=max_sim_time_s, bus=bus, during=during, keep_logs=keep_logs,
-        stop_on_sigint=stop_on_sigint,
-    )  # fmt: skip
-    return run_virtual(flight)
+fly_virtual = on_virtual_loop(fly_virtual_async, ":func:`fly_virtual_async` on a fresh virtual-time loop.")
 
 
 def run_virtual_swarm(settings: RunSettings, *, max_sim_time_s: float | None = None) -> int:
