@@ -7,7 +7,7 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -104,13 +104,23 @@ class OwnFix:
             "lat_deg": self.lat_deg,
             "lon_deg": self.lon_deg,
             "alt_rel_m": self.alt_rel_m,
-            "north_m": float(self.pos_ned_m[0]),
-            "east_m": float(self.pos_ned_m[1]),
-            "down_m": float(self.pos_ned_m[2]),
-            "vel_n_m_s": float(self.vel_ned_m_s[0]),
-            "vel_e_m_s": float(self.vel_ned_m_s[1]),
-            "vel_d_m_s": float(self.vel_ned_m_s[2]),
+            **ned_columns("", self.pos_ned_m, self.vel_ned_m_s),
         }
+
+
+def ned_columns(prefix: str, pos_ned_m: Iterable[float], vel_ned_m_s: Iterable[float]) -> dict[str, float]:
+    """The six log columns of a position and velocity: ``<prefix>north_m``, ``_east_m``, ``_down_m``,
+    ``<prefix>vel_n_m_s``, ``vel_e_m_s``, ``vel_d_m_s`` (``runlog``'s column names)."""
+    north, east, down = (float(x) for x in pos_ned_m)
+    vel_n, vel_e, vel_d = (float(x) for x in vel_ned_m_s)
+    return {
+        f"{prefix}north_m": north,
+        f"{prefix}east_m": east,
+        f"{prefix}down_m": down,
+        f"{prefix}vel_n_m_s": vel_n,
+        f"{prefix}vel_e_m_s": vel_e,
+        f"{prefix}vel_d_m_s": vel_d,
+    }
 
 
 def own_fix(vehicle: Any, frame: LocalFrame, clock: Clock) -> OwnFix | None:

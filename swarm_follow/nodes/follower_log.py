@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarm_follow.core import controllers, estimation, safety
-from swarm_follow.nodes.common import OwnFix
+from swarm_follow.nodes.common import OwnFix, ned_columns
 
 if TYPE_CHECKING:
     from swarm_follow.nodes.follower import FollowerNode
@@ -60,22 +60,12 @@ def write_log_row(
         offset_right_m=node.offset_body_m[0],
         offset_forward_m=node.offset_body_m[1],
         offset_down_m=node.config.offset_down_m,
-        master_north_m=master[0],
-        master_east_m=master[1],
-        master_down_m=master[2],
-        master_vel_n_m_s=master_vel[0],
-        master_vel_e_m_s=master_vel[1],
-        master_vel_d_m_s=master_vel[2],
+        **ned_columns("master_", master, master_vel),
         master_heading_rad=estimate.heading_rad if estimate is not None else math.nan,
         master_heading_rate_rad_s=estimate.heading_rate_rad_s if estimate is not None else math.nan,
         frame_heading_rad=frame_at_fix_rad,
         frame_heading_rate_rad_s=target.yaw_rate_rad_s if target is not None else math.nan,
-        slot_north_m=slot[0],
-        slot_east_m=slot[1],
-        slot_down_m=slot[2],
-        slot_vel_n_m_s=slot_vel[0],
-        slot_vel_e_m_s=slot_vel[1],
-        slot_vel_d_m_s=slot_vel[2],
+        **ned_columns("slot_", slot, slot_vel),
         belief_error_m=belief_error_m,
         cmd_vel_n_m_s=cmd[0],
         cmd_vel_e_m_s=cmd[1],
