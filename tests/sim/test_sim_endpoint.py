@@ -7,11 +7,12 @@ import itertools
 import math
 import os
 from collections.abc import Awaitable, Callable
+from typing import Any
 
 import pytest
 from simgcs import M, SimGcs
 
-from swarm_follow.sim import CopterMode, SimConfig, SimWorld
+from swarm_follow.sim import CopterMode, SimConfig, SimCopter, SimWorld
 from swarm_follow.vtime import run_virtual
 
 Scenario = Callable[[SimWorld, SimGcs], Awaitable[None]]
@@ -387,18 +388,25 @@ def _item(
     )
 
 
+def _out_and_home(
+    c: SimCopter, north_m: float, east_m: float, *, speed_m_s: float | None = None
+) -> list[Any]:
+    """Home, take off to 10 m, (DO_CHANGE_SPEED to ``speed_m_s`` ground speed,) a waypoint at 10 m
+    ``north_m``/``east_m`` of home, return to launch: MISSION_ITEM_INTs numbered from 0."""
+    lat, lon, _ = c.frame.to_geodetic(north_m, east_m, 0.0)
+    items = [_item(0, 16, frame=0), _item(1, 22, alt=10.0)]
+    if speed_m_s is not None:  # param1 1: ground speed; param3 -1: throttle unchanged
+        items.append(
+            M.MAVLink_mission_item_int_message(1, 1, 2, 2, 178, 0, 1, 1, speed_m_s, -1, 0, 0, 0, 0.0, 0)
+        )
+    seq = len(items)
+    return [*items, _item(seq, 16, round(lat * 1e7), round(lon * 1e7), 10.0), _item(seq + 1, 20)]
+
+
 def test_mission_upload_download_clear_and_auto_flight() -> None:
     async def scenario(world: SimWorld, gcs: SimGcs) -> None:
         c = world.vehicles[0]
-        lat, lon, _ = c.frame.to_geodetic(25.0, 25.0, 0.0)
-        items = [
-            _item(0, 16, frame=0),
-            _item(1, 22, alt=10.0),
-            _item(2, 178, alt=0.0),
-            _item(3, 16, round(lat * 1e7), round(lon * 1e7), 10.0),
-            _item(4, 20),
-        ]
-        items[2] = M.MAVLink_mission_item_int_message(1, 1, 2, 2, 178, 0, 1, 1, 4.0, -1, 0, 0, 0, 0.0, 0)
+        items = _out_and_home(c, 25.0, 25.0, speed_m_s=4.0)
         assert await _upload(gcs, items) == M.MAV_MISSION_ACCEPTED
         assert len(c.mission) == 5
         # download
@@ -408,7 +416,7 @@ def test_mission_upload_download_clear_and_auto_flight() -> None:
         assert count.count == 5
         gcs.send(M.MAVLink_mission_request_int_message(1, 1, 3, 0))
         item = await gcs.wait_for("MISSION_ITEM_INT", since=start)
-        assert (item.seq, item.command, item.x, item.y) == (3, 16, round(lat * 1e7), round(lon * 1e7))
+        assert (item.seq, item.command, item.x, item.y) == (3, 16, items[3].x, items[3].y)
         gcs.send(M.MAVLink_mission_request_message(1, 1, 0, 0))
         home = await gcs.wait_for("MISSION_ITEM", since=start)
         assert home.x == pytest.approx(39.4825, abs=1e-5)  # float32 degrees
@@ -543,15 +551,7 @@ def test_extended_sys_state_reports_landing_only_in_the_final_descent() -> None:
     the descent over home (Mode::is_landing()), then ON_GROUND again; and LANDING in LAND mode."""
 
     async def scenario(world: SimWorld, gcs: SimGcs) -> None:
-        c = world.vehicles[0]
-        lat, lon, _ = c.frame.to_geodetic(40.0, 0.0, 0.0)
-        items = [
-            _item(0, 16, frame=0),
-            _item(1, 22, alt=10.0),
-            _item(2, 16, round(lat * 1e7), round(lon * 1e7), 10.0),
-            _item(3, 20),
-        ]
-        assert await _upload(gcs, items) == M.MAV_MISSION_ACCEPTED
+        assert await _upload(gcs, _out_and_home(world.vehicles[0], 40.0, 0.0)) == M.MAV_MISSION_ACCEPTED
         msg_id = M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
         assert await gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100_000) == M.MAV_RESULT_ACCEPTED
         await asyncio.sleep(0.5)
