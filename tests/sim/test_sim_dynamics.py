@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from pathlib import Path
@@ -406,19 +407,7 @@ def test_auto_flies_a_square_as_ac_wpnav_does_s_curve_legs_blended_at_the_corner
     home = mission.home
     c = SimCopter(home.lat_deg, home.lon_deg, home.alt_m)
     c.step(DT)
-    fields = (
-        "seq",
-        "frame",
-        "command",
-        "param1",
-        "param2",
-        "param3",
-        "param4",
-        "x",
-        "y",
-        "z",
-        "autocontinue",
-    )
+    fields = [f.name for f in dataclasses.fields(MissionItem)]
     c.set_mission([MissionItem(**{k: it[k] for k in fields}) for it in mission.mission_items_int()])
     assert c.set_mode(CopterMode.GUIDED) and c.arm() and c.set_mode(CopterMode.AUTO)
     times, speeds, items = [], [], []
