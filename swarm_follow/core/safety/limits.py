@@ -45,6 +45,14 @@ def _cap_speed(v: np.ndarray, config: SafetyConfig) -> np.ndarray:
     return v * scale if scale < 1.0 else v
 
 
+def _cap_speed_noted(v: np.ndarray, config: SafetyConfig, out: list[Intervention]) -> np.ndarray:
+    """:func:`_cap_speed`, noting a ``speed_cap`` intervention when it changed ``v``."""
+    capped = _cap_speed(v, config)
+    if capped is not v and not np.array_equal(capped, v):
+        out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
+    return capped
+
+
 def limit_command(
     own_pos: Any,
     own_vel: Any,
@@ -89,12 +97,7 @@ def limit_command(
     if breach:
         return np.zeros(3), breach
 
-    scale = _speed_scale(*_floats3(v), config)
-    if scale < 1.0:  # (as _cap_speed; the common case skips building and comparing a copy)
-        capped = v * scale
-        if not np.array_equal(capped, v):
-            out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
-        v = capped
+    v = _cap_speed_noted(v, config, out)
 
     max_step = config.max_accel_m_s2 * min(max(dt, 0.0), config.max_dt_s)
     (v_n, v_e, v_d), (p_n, p_e, p_d) = v.tolist(), prev.tolist()
@@ -152,10 +155,4 @@ def limit_command(
                 out.append(Intervention("fence", None, config.fence_radius_m - rho, _delta(new, v)))
                 v = new
 
-    scale = _speed_scale(*_floats3(v), config)
-    if scale < 1.0:
-        capped = v * scale
-        if not np.array_equal(capped, v):
-            out.append(Intervention("speed_cap", None, math.nan, _delta(capped, v)))
-        v = capped
-    return v, out
+    return _cap_speed_noted(v, config, out), out
