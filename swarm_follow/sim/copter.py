@@ -38,6 +38,7 @@ from swarm_follow.sim.state import (
     MissionCurrentChanged,
     MissionItemReached,
     ModeTargets,
+    NavSpeeds,
     StatusText,
     Truth,
 )
@@ -129,39 +130,38 @@ class SimCopter(ModeMachine):
             self._step_disarmed(dt_s)
             return
         self._check_fence()
-        pos_in, vel_in, acc_in, speed_h, speed_up, speed_dn = self._mode_targets(dt_s)
-        self._shape(dt_s, pos_in, vel_in, acc_in, speed_h, speed_up, speed_dn)
+        self._shape(dt_s, self._mode_targets(dt_s))
         self._track(dt_s)
         self._update_yaw(dt_s)
         self._update_ground(dt_s)
         self._update_battery(dt_s, flying=True)
 
     def _mode_targets(self, dt_s: float) -> ModeTargets:
-        """(position input or None, velocity input, accel input, horizontal speed, climb, descent limits)."""
+        """(position input or None, velocity input, accel input, speed limits): what the mode asks."""
         zero = (0.0, 0.0, 0.0)
         params = self.params
-        speed_h = self._nav_speed_m_s()
-        speed_up = params["WPNAV_SPEED_UP"] / 100.0
-        speed_dn = params["WPNAV_SPEED_DN"] / 100.0
+        speeds = NavSpeeds(
+            self._nav_speed_m_s(), params["WPNAV_SPEED_UP"] / 100.0, params["WPNAV_SPEED_DN"] / 100.0
+        )
         m = self.mode
         if self.landed and m not in (CopterMode.GUIDED, CopterMode.AUTO):
-            return tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn  # type: ignore[return-value]
+            return tuple(self.pos), zero, zero, speeds  # type: ignore[return-value]
         if m == CopterMode.GUIDED:
-            return self._guided_targets(dt_s, speed_h, speed_up, speed_dn)
+            return self._guided_targets(dt_s, speeds)
         if m in (CopterMode.LOITER, CopterMode.BRAKE, CopterMode.POSHOLD):
-            return self._hold_pos, zero, zero, speed_h, speed_up, speed_dn
+            return self._hold_pos, zero, zero, speeds
         if m == CopterMode.FOLLOW:
             return self._follow_targets()
         if m == CopterMode.LAND:
-            return self._land_targets(speed_h)
+            return self._land_targets(speeds.h)
         if m == CopterMode.RTL:
-            return self._rtl_targets(speed_h, speed_up, speed_dn)
+            return self._rtl_targets(speeds)
         if m == CopterMode.AUTO:
-            return self._auto_targets(speed_h, speed_up, speed_dn, dt_s)
+            return self._auto_targets(speeds, dt_s)
         if m == CopterMode.ALT_HOLD:
-            return None, (0.0, 0.0, 0.0), zero, math.inf, speed_up, speed_dn
+            return None, (0.0, 0.0, 0.0), zero, speeds._replace(h=math.inf)
         # STABILIZE (no RC: throttle at minimum): level attitude, controlled descent
-        return None, (self.vel[0], self.vel[1], 3.0), zero, math.inf, speed_up, 3.0
+        return None, (self.vel[0], self.vel[1], 3.0), zero, NavSpeeds(math.inf, speeds.up, 3.0)
 
     def _check_fence(self) -> None:
         if self.params["FENCE_ENABLE"] < 1 or self.landed:

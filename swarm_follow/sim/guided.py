@@ -7,7 +7,9 @@ import math
 
 from swarm_follow.sim.follow import wrap_pi
 from swarm_follow.sim.poscontrol import PositionControl
-from swarm_follow.sim.state import AutoYaw, CopterMode, GuidedTarget, ModeTargets
+from swarm_follow.sim.state import AutoYaw, CopterMode, GuidedTarget, ModeTargets, NavSpeeds
+
+_UNLIMITED = NavSpeeds(math.inf, math.inf, math.inf)
 
 # type_mask bits (POSITION_TARGET_TYPEMASK)
 MASK_POS_IGNORE = 0x007
@@ -104,22 +106,22 @@ class GuidedMode(PositionControl):
             submode=submode, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, update_time_s=now
         )
 
-    def _guided_targets(self, dt_s: float, speed_h: float, speed_up: float, speed_dn: float) -> ModeTargets:
+    def _guided_targets(self, dt_s: float, speeds: NavSpeeds) -> ModeTargets:
         """What GUIDED asks of the position controller (``ModeGuided::run``): its sub-mode's target; velocity
         and acceleration targets older than GUID_TIMEOUT are dropped (the vehicle brakes)."""
         zero = (0.0, 0.0, 0.0)
         params = self.params
         g = self._guided
         if self.landed and g.submode != "takeoff":
-            return tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn  # type: ignore[return-value]
+            return tuple(self.pos), zero, zero, speeds  # type: ignore[return-value]
         # ModeGuided::get_timeout_ms(): MAX(GUID_TIMEOUT, 0.1) s, so a timeout ≤ 0 cannot ignore every command
         timed_out = (self.time_s - g.update_time_s) > max(params["GUID_TIMEOUT"], 0.1)
         if g.submode == "takeoff":
             if abs(self.pos[2] - g.pos_ned_m[2]) < 0.1 and abs(self.vel[2]) < 0.2:
                 self._guided = GuidedTarget(submode="pos", pos_ned_m=g.pos_ned_m, update_time_s=self.time_s)
-            return g.pos_ned_m, zero, zero, speed_h, speed_up, speed_dn
+            return g.pos_ned_m, zero, zero, speeds
         if g.submode == "pos":
-            return g.pos_ned_m, zero, zero, speed_h, speed_up, speed_dn
+            return g.pos_ned_m, zero, zero, speeds
         if timed_out and self._yaw.mode == "rate":
             self._yaw = AutoYaw(mode="hold", target_rad=self._yaw_cmd_rad)
         if g.submode == "posvel":
@@ -132,7 +134,7 @@ class GuidedMode(PositionControl):
                     g.pos_ned_m[1] + vel[1] * dt_s,
                     g.pos_ned_m[2] + vel[2] * dt_s,
                 )
-            return g.pos_ned_m, vel, acc, speed_h, speed_up, speed_dn
+            return g.pos_ned_m, vel, acc, speeds
         vel = zero if timed_out else g.vel_ned_m_s
         acc = zero if timed_out else g.acc_ned_m_s2
         if g.submode == "accel" and not timed_out:
@@ -144,6 +146,6 @@ class GuidedMode(PositionControl):
         # the position controller's vertical limits hold for velocity targets too: climb at most
         # WPNAV_SPEED_UP, descend at most WPNAV_SPEED_DN, vertical acceleration at most WPNAV_ACCEL_Z
         accel_z = max(params["WPNAV_ACCEL_Z"] / 100.0, 0.1)
-        vel = (vel[0], vel[1], max(-speed_up, min(speed_dn, vel[2])))
+        vel = (vel[0], vel[1], max(-speeds.up, min(speeds.dn, vel[2])))
         acc = (acc[0], acc[1], max(-accel_z, min(accel_z, acc[2])))
-        return None, vel, acc, math.inf, math.inf, math.inf
+        return None, vel, acc, _UNLIMITED

@@ -25,6 +25,7 @@ from swarm_follow.sim.state import (
     MissionCurrentChanged,
     MissionItemReached,
     ModeTargets,
+    NavSpeeds,
 )
 
 
@@ -75,9 +76,9 @@ class AutoMission(NavigationModes):
             return self.origin_alt_m - alt_m
         return self.home_ned_m[2] - alt_m
 
-    def _auto_targets(self, speed_h: float, speed_up: float, speed_dn: float, dt_s: float) -> ModeTargets:
+    def _auto_targets(self, speeds: NavSpeeds, dt_s: float) -> ModeTargets:
         zero = (0.0, 0.0, 0.0)
-        hold = (tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn)
+        hold = (tuple(self.pos), zero, zero, speeds)
         for _ in range(len(self.mission) + 1):  # skip DO and unsupported items within one step
             if self._auto_done or self.mission_current >= len(self.mission) or self.mission_current < 1:
                 if not self._auto_done:
@@ -86,7 +87,7 @@ class AutoMission(NavigationModes):
                     self._hold_pos = self._stopping_point()
                 if self.landed:
                     return hold  # type: ignore[return-value]
-                return self._hold_pos, zero, zero, speed_h, speed_up, speed_dn
+                return self._hold_pos, zero, zero, speeds
             item = self.mission[self.mission_current]
             if item.command == CMD_DO_CHANGE_SPEED:
                 self.change_speed(item.param2)
@@ -96,7 +97,7 @@ class AutoMission(NavigationModes):
                 self._text(SEVERITY_WARNING, f"Skipping invalid cmd #{item.seq}")
                 self._advance_mission(reached=False)
                 continue
-            return self._auto_nav(item, speed_h, speed_up, speed_dn, dt_s)
+            return self._auto_nav(item, speeds, dt_s)
         return hold  # type: ignore[return-value]
 
     def _advance_mission(self, reached: bool) -> None:
@@ -115,9 +116,7 @@ class AutoMission(NavigationModes):
             return
         self._set_mission_current(nxt)
 
-    def _auto_nav(
-        self, item: MissionItem, speed_h: float, speed_up: float, speed_dn: float, dt_s: float
-    ) -> ModeTargets:
+    def _auto_nav(self, item: MissionItem, speeds: NavSpeeds, dt_s: float) -> ModeTargets:
         zero = (0.0, 0.0, 0.0)
         if not self._auto_item_started:
             self._auto_item_started = True
@@ -145,16 +144,15 @@ class AutoMission(NavigationModes):
         target = self._auto_target
         cmd = item.command
         if self.landed and cmd != CMD_NAV_TAKEOFF:
-            return tuple(self.pos), zero, zero, speed_h, speed_up, speed_dn  # type: ignore[return-value]
+            return tuple(self.pos), zero, zero, speeds  # type: ignore[return-value]
         if cmd == CMD_NAV_TAKEOFF:
             down = self.home_ned_m[2] - max(item.z, 1.0)
             tgt = (self._hold_pos[0], self._hold_pos[1], down)
             if abs(self.pos[2] - down) < 0.3:
                 self._advance_mission(reached=True)
-            return tgt, zero, zero, speed_h, speed_up, speed_dn
+            return tgt, zero, zero, speeds
         if cmd == CMD_NAV_RETURN_TO_LAUNCH:
-            result = self._rtl_targets(speed_h, speed_up, speed_dn)
-            return result
+            return self._rtl_targets(speeds)
         if cmd == CMD_NAV_LAND:
             dist = math.hypot(self.pos[0] - target[0], self.pos[1] - target[1])
             if dist > 1.0 and self._rtl_stage == "climb":
@@ -162,14 +160,12 @@ class AutoMission(NavigationModes):
                     (target[0], target[1], self.pos[2] if not self._auto_item_started else self._hold_pos[2]),
                     zero,
                     zero,
-                    speed_h,
-                    speed_up,
-                    speed_dn,
+                    speeds,
                 )
             self._rtl_stage = "land"
-            return self._land_targets(speed_h, (target[0], target[1]))
+            return self._land_targets(speeds.h, (target[0], target[1]))
         if cmd == CMD_NAV_WAYPOINT:
-            return self._waypoint_targets(item, target, speed_h, speed_up, speed_dn, dt_s)
+            return self._waypoint_targets(item, target, speeds, dt_s)
         # loiter
         radius_m = max(self._p("WPNAV_RADIUS") / 100.0, 0.05)
         dist3 = math.dist(self.pos, target)
@@ -178,15 +174,10 @@ class AutoMission(NavigationModes):
             self._auto_hold_until_s = self.time_s + max(hold_s, 0.0)
         if self._auto_hold_until_s is not None and self.time_s >= self._auto_hold_until_s:
             self._advance_mission(reached=True)
-        return target, zero, zero, speed_h, speed_up, speed_dn
+        return target, zero, zero, speeds
 
     def _plan_leg(
-        self,
-        origin: tuple[float, float, float],
-        destination: tuple[float, float, float],
-        speed_h: float,
-        speed_up: float,
-        speed_dn: float,
+        self, origin: tuple[float, float, float], destination: tuple[float, float, float], speeds: NavSpeeds
     ) -> WaypointLeg:
         return WaypointLeg.plan(
             origin,
@@ -195,9 +186,9 @@ class AutoMission(NavigationModes):
             jerk_m_s3=self._p("WPNAV_JERK"),
             accel_h_m_s2=self._p("WPNAV_ACCEL") / 100.0,
             accel_z_m_s2=self._p("WPNAV_ACCEL_Z") / 100.0,
-            speed_h_m_s=speed_h,
-            speed_up_m_s=speed_up,
-            speed_down_m_s=speed_dn,
+            speed_h_m_s=speeds.h,
+            speed_up_m_s=speeds.up,
+            speed_down_m_s=speeds.dn,
         )
 
     def _advance_track_clock(self, dt_s: float) -> float:
@@ -232,9 +223,7 @@ class AutoMission(NavigationModes):
         self,
         item: MissionItem,
         target: tuple[float, float, float],
-        speed_h: float,
-        speed_up: float,
-        speed_dn: float,
+        speeds: NavSpeeds,
         dt_s: float,
     ) -> ModeTargets:
         """NAV_WAYPOINT as AC_WPNav flies it: an S-curve leg (WPNAV_JERK, WPNAV_ACCEL, the navigation speed)
@@ -253,7 +242,7 @@ class AutoMission(NavigationModes):
                 leg = carried
             else:
                 self._wp_clock_s, self._wp_time_scale = 0.0, 1.0
-                leg = self._plan_leg(self._hold_pos, target, speed_h, speed_up, speed_dn)
+                leg = self._plan_leg(self._hold_pos, target, speeds)
             self._wp_leg, self._wp_next_leg = leg, None
         now = self._advance_track_clock(dt_s)
         d1, v1, a1 = leg.along(leg.elapsed_s(now))
@@ -263,7 +252,7 @@ class AutoMission(NavigationModes):
         if following is None and item.param1 <= 0.0 and not leg.finished(now):
             destination = self._next_waypoint()
             if destination is not None:
-                candidate = self._plan_leg(target, destination, speed_h, speed_up, speed_dn)
+                candidate = self._plan_leg(target, destination, speeds)
                 accel_c = self._p("WPNAV_ACCEL_C") / 100.0
                 if corner_begins(
                     leg,
@@ -289,4 +278,4 @@ class AutoMission(NavigationModes):
                 self._wp_leg = None
                 self._advance_mission(reached=True)
         self._set_trajectory(pos, vel, acc)
-        return tuple(pos), tuple(vel), tuple(acc), speed_h, speed_up, speed_dn  # type: ignore[return-value]
+        return tuple(pos), tuple(vel), tuple(acc), speeds  # type: ignore[return-value]

@@ -10,7 +10,7 @@ from swarm_follow.sim import follow as ap_follow
 from swarm_follow.sim.follow import wrap_pi
 from swarm_follow.sim.guided import GuidedMode
 from swarm_follow.sim.scurve import StraightSCurve
-from swarm_follow.sim.state import SEVERITY_INFO, AutoYaw, ModeTargets
+from swarm_follow.sim.state import SEVERITY_INFO, AutoYaw, ModeTargets, NavSpeeds
 
 
 class NavigationModes(GuidedMode):
@@ -26,13 +26,13 @@ class NavigationModes(GuidedMode):
         text = self.follow.init_offsets_if_required(own)
         if text is not None:
             self._text(SEVERITY_INFO, text)
-        speed_h = params["WPNAV_SPEED"] / 100.0  # wp_nav->get_default_speed_NE_cms(), not DO_CHANGE_SPEED
-        speed_up = params["WPNAV_SPEED_UP"] / 100.0
-        speed_dn = params["WPNAV_SPEED_DN"] / 100.0
+        speeds = NavSpeeds(  # horizontal: wp_nav->get_default_speed_NE_cms(), not DO_CHANGE_SPEED
+            params["WPNAV_SPEED"] / 100.0, params["WPNAV_SPEED_UP"] / 100.0, params["WPNAV_SPEED_DN"] / 100.0
+        )
         target = self.follow.offset_target()
         if target is None:
             self._yaw = AutoYaw(mode="hold", target_rad=self._yaw_cmd_rad)
-            return None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), math.inf, speed_up, speed_dn
+            return None, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), speeds._replace(h=math.inf)
         yaw_rad, _yaw_rate = ap_follow.follow_yaw_rad(
             int(params["FOLL_YAW_BEHAVE"]),
             target,
@@ -40,7 +40,7 @@ class NavigationModes(GuidedMode):
             self._yaw_cmd_rad,
         )
         self._yaw = AutoYaw(mode="fixed", target_rad=wrap_pi(yaw_rad))
-        return target.pos_ned_m, target.vel_ned_m_s, target.acc_ned_m_s2, speed_h, speed_up, speed_dn
+        return target.pos_ned_m, target.vel_ned_m_s, target.acc_ned_m_s2, speeds
 
     def handle_lead_message(self, sender_sysid: int, lead: ap_follow.LeadPosition | None) -> bool:
         """AP_Follow's look at a received MAVLink message (``lead``: its GLOBAL_POSITION_INT fields, None
@@ -80,12 +80,13 @@ class NavigationModes(GuidedMode):
         n, e = north_east if north_east is not None else (self._hold_pos[0], self._hold_pos[1])
         rate = self._land_descent_rate_m_s()
         # horizontal position hold; vertical velocity input (position input far below the vehicle)
-        return (n, e, self.pos[2] + 1000.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), speed_h, 1.0, rate
+        return (n, e, self.pos[2] + 1000.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), NavSpeeds(speed_h, 1.0, rate)
 
-    def _rtl_targets(self, speed_h: float, speed_up: float, speed_dn: float) -> ModeTargets:
+    def _rtl_targets(self, speeds: NavSpeeds) -> ModeTargets:
         zero = (0.0, 0.0, 0.0)
         rtl_speed = self._p("RTL_SPEED") / 100.0
-        speed = rtl_speed if rtl_speed > 0 else speed_h
+        speed = rtl_speed if rtl_speed > 0 else speeds.h
+        rtl_speeds = speeds._replace(h=speed)
         return_down = min(self.home_ned_m[2] - self._p("RTL_ALT") / 100.0, self._rtl_entry_down)
         hn, he, _ = self.home_ned_m
         if self._rtl_stage == "climb":
@@ -93,7 +94,7 @@ class NavigationModes(GuidedMode):
             if self.pos[2] <= return_down + 0.3:
                 self._rtl_stage = "return"
                 self._reset_trajectory()
-            return target, zero, zero, speed, speed_up, speed_dn
+            return target, zero, zero, rtl_speeds
         if self._rtl_stage == "return":
             target, vel, acc = self._rtl_return_leg(hn, he, return_down, speed)
             if (
@@ -102,11 +103,11 @@ class NavigationModes(GuidedMode):
             ):
                 self._rtl_stage = "loiter"
                 self._rtl_stage_time_s = self.time_s
-            return target, vel, acc, speed, speed_up, speed_dn
+            return target, vel, acc, rtl_speeds
         if self._rtl_stage == "loiter":
             if self.time_s - self._rtl_stage_time_s >= self._p("RTL_LOIT_TIME") / 1000.0:
                 self._rtl_stage = "land"
-            return (hn, he, return_down), zero, zero, speed, speed_up, speed_dn
+            return (hn, he, return_down), zero, zero, rtl_speeds
         return self._land_targets(speed, (hn, he))
 
     def _rtl_return_leg(

@@ -9,7 +9,7 @@ import math
 from swarm_follow.core.shaping import sqrt_controller
 from swarm_follow.core.shaping import sqrt_controller_2d as _sqrt_controller_2d
 from swarm_follow.sim.airframe import GRAVITY_M_S2, Airframe
-from swarm_follow.sim.state import CopterMode
+from swarm_follow.sim.state import CopterMode, ModeTargets
 
 
 def _limit_2d(n: float, e: float, limit: float) -> tuple[float, float]:
@@ -65,16 +65,8 @@ class PositionControl(Airframe):
         self.speed_override_m_s = speed_m_s if speed_m_s > 0 else None
         return True
 
-    def _shape(
-        self,
-        dt_s: float,
-        pos_in: tuple[float, float, float] | None,
-        vel_in: tuple[float, float, float],
-        acc_in: tuple[float, float, float],
-        speed_h: float,
-        speed_up: float,
-        speed_dn: float,
-    ) -> None:
+    def _shape(self, dt_s: float, targets: ModeTargets) -> None:
+        pos_in, vel_in, acc_in, (speed_h, speed_up, speed_dn) = targets
         p, v, a = self._traj_pos, self._traj_vel, self._traj_acc
         params = self.params
         accel_h = max(params["WPNAV_ACCEL"] / 100.0, 0.1)

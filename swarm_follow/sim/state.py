@@ -7,6 +7,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -16,16 +17,22 @@ from swarm_follow.sim.mission_items import MissionItem
 from swarm_follow.sim.scurve import StraightSCurve, WaypointLeg
 from swarm_follow.sim.tilt_yaw import TiltYawDisturbance
 
+
+class NavSpeeds(NamedTuple):
+    """The position controller's speed limits, m/s: horizontal, climb and descent."""
+
+    h: float
+    up: float
+    dn: float
+
+
 ModeTargets = tuple[
     tuple[float, float, float] | None,
     tuple[float, float, float],
     tuple[float, float, float],
-    float,
-    float,
-    float,
+    NavSpeeds,
 ]
-"""What a mode asks of the shaper: (position input or None, velocity input, accel input, horizontal speed,
-climb and descent limits)."""
+"""What a mode asks of the shaper: (position input or None, velocity input, accel input, speed limits)."""
 POSITION_OK_DELAY_S = 1.0  # SITL V4.7.0-dev accepted GUIDED ~1 s after boot
 
 
