@@ -13,6 +13,7 @@ import pytest
 from simgcs import M, SimGcs
 
 from swarm_follow.sim import CopterMode, SimConfig, SimCopter, SimWorld
+from swarm_follow.sim.mission_items import MissionItem
 from swarm_follow.vtime import run_virtual
 
 Scenario = Callable[[SimWorld, SimGcs], Awaitable[None]]
@@ -374,18 +375,15 @@ async def _upload(gcs: SimGcs, items: list[object], mission_type: int = 0, legac
     return int(ack.type)
 
 
-def _item(
-    seq: int,
-    command: int,
-    lat_e7: int = 0,
-    lon_e7: int = 0,
-    alt: float = 0.0,
-    frame: int = 6,
-    mission_type: int = 0,
-) -> object:
+REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+
+def _item(item: MissionItem, mission_type: int = 0) -> object:
+    """The MISSION_ITEM_INT (not current) a GCS sends to system 1, component 1 to have it store ``item``."""
     return M.MAVLink_mission_item_int_message(
-        1, 1, seq, frame, command, 0, 1, 0, 0, 0, 0, lat_e7, lon_e7, alt, mission_type
-    )
+        1, 1, item.seq, item.frame, item.command, 0, item.autocontinue,
+        item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z, mission_type,
+    )  # fmt: skip
 
 
 def _out_and_home(
@@ -394,13 +392,22 @@ def _out_and_home(
     """Home, take off to 10 m, (DO_CHANGE_SPEED to ``speed_m_s`` ground speed,) a waypoint at 10 m
     ``north_m``/``east_m`` of home, return to launch: MISSION_ITEM_INTs numbered from 0."""
     lat, lon, _ = c.frame.to_geodetic(north_m, east_m, 0.0)
-    items = [_item(0, 16, frame=0), _item(1, 22, alt=10.0)]
+    items = [
+        MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT),
+        MissionItem(1, REL, M.MAV_CMD_NAV_TAKEOFF, z=10.0),
+    ]
     if speed_m_s is not None:  # param1 1: ground speed; param3 -1: throttle unchanged
         items.append(
-            M.MAVLink_mission_item_int_message(1, 1, 2, 2, 178, 0, 1, 1, speed_m_s, -1, 0, 0, 0, 0.0, 0)
+            MissionItem(
+                2, M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED, param1=1, param2=speed_m_s, param3=-1
+            )
         )
     seq = len(items)
-    return [*items, _item(seq, 16, round(lat * 1e7), round(lon * 1e7), 10.0), _item(seq + 1, 20)]
+    items.append(
+        MissionItem(seq, REL, M.MAV_CMD_NAV_WAYPOINT, x=round(lat * 1e7), y=round(lon * 1e7), z=10.0)
+    )
+    items.append(MissionItem(seq + 1, REL, M.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+    return [_item(item) for item in items]
 
 
 def test_mission_upload_download_clear_and_auto_flight() -> None:
@@ -463,7 +470,7 @@ def test_mission_upload_rerequests_lost_items_and_accepts_legacy_items() -> None
         start = gcs.mark()
         gcs.send(M.MAVLink_mission_count_message(1, 1, 3, 0))
         await gcs.wait_for("MISSION_REQUEST_INT", lambda m: m.seq == 0, since=start)
-        gcs.send(M.MAVLink_mission_item_int_message(1, 1, 2, 3, 16, 0, 1, 0, 0, 0, 0, 0, 0, 5.0, 0))
+        gcs.send(_item(MissionItem(2, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_WAYPOINT, z=5.0)))
         ack = await gcs.wait_for("MISSION_ACK", since=start)
         assert ack.type == M.MAV_MISSION_INVALID_SEQUENCE
         gcs.send(M.MAVLink_mission_request_list_message(1, 1, 0))
@@ -485,10 +492,8 @@ def test_mission_upload_rerequests_lost_items_and_accepts_legacy_items() -> None
         assert cancelled.target_system == 255
         assert world.vehicles[0].mission[1].z == 12.0  # the abandoned upload changed nothing
         # fence and rally types are stored too
-        assert (
-            await _upload(gcs, [_item(0, 5001, 1, 1, 0.0, 0, mission_type=1)], mission_type=1)
-            == M.MAV_MISSION_ACCEPTED
-        )
+        vertex = MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, x=1, y=1)
+        assert await _upload(gcs, [_item(vertex, mission_type=1)], mission_type=1) == M.MAV_MISSION_ACCEPTED
 
     fly(scenario)
 
