@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
 
 from swarm_follow import missions, runlog, transport
 from swarm_follow.runner.plan import make_node, plan_swarm
@@ -39,6 +39,31 @@ class FlightResult:
     exit_codes: dict[str, int]
     """Per node; :data:`EXIT_TIME_LIMIT` for a node still flying when a virtual flight's time limit was
     reached."""
+
+    @classmethod
+    def from_logs(
+        cls,
+        logs: dict[str, Any],
+        nodes: dict[str, Any],
+        exit_codes: dict[str, int],
+        wall_start_s: float,
+        *,
+        summarise: bool = True,
+        **more: Any,
+    ) -> Self:
+        """The result of a flight whose ``nodes`` (``"master"`` and each follower's sysid) logged to ``logs``
+        (:func:`memory_logs_frames`), begun at ``wall_start_s`` (``time.perf_counter()``). ``more``: the
+        fields of a subclass; a ``truth`` among them also continues the summary's separation."""
+        master, followers, summary = memory_logs_frames(logs, summarise=summarise, truth=more.get("truth"))
+        return cls(
+            master=master,
+            followers=followers,
+            summary=summary,
+            follower_stats={name: node.stats for name, node in nodes.items() if name != "master"},
+            wall_time_s=time.perf_counter() - wall_start_s,
+            exit_codes=exit_codes,
+            **more,
+        )
 
 
 @dataclass
@@ -188,24 +213,22 @@ async def fly_virtual_async(
         for name in ["master", *(f"{k + 2}" for k in range(settings.followers))]:
             codes.setdefault(name, code)
     truth = pd.DataFrame(truth_rows, columns=runlog.column_names(runlog.TRUTH_COLUMNS)) if keep_logs else None
-    master_df, follower_dfs, summary = memory_logs_frames(logs, summarise=keep_logs, truth=truth)
-    for node_name, entry in died.items():
-        if node_name.removeprefix("follower_") in summary:
-            summary[node_name.removeprefix("follower_")]["node_died"] = entry
-    stats = {name: node.stats for name, node in nodes.items() if name != "master"}
-    return VirtualResult(
-        master=master_df,
-        followers=follower_dfs,
-        summary=summary,
-        follower_stats=stats,
+    result = VirtualResult.from_logs(
+        logs,
+        nodes,
+        codes,
+        wall_start_s,
+        summarise=keep_logs,
         sim_time_s=loop.time() - start_s,
-        wall_time_s=time.perf_counter() - wall_start_s,
-        exit_codes=codes,
         time_limit_s=hit_limit_s,
         interrupted=bool(interrupted),
         truth=truth,
         nodes_died=died,
     )
+    for node_name, entry in died.items():
+        if node_name.removeprefix("follower_") in result.summary:
+            result.summary[node_name.removeprefix("follower_")]["node_died"] = entry
+    return result
 
 
 fly_virtual = on_virtual_loop(fly_virtual_async, ":func:`fly_virtual_async` on a fresh virtual-time loop.")

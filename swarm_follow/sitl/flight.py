@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from swarm_follow import missions, transport
-from swarm_follow.runner import FlightResult, RunSettings, make_node, memory_logs_frames, plan_swarm
+from swarm_follow.runner import FlightResult, RunSettings, make_node, plan_swarm
 
 
 async def fly_swarm(
@@ -79,15 +79,7 @@ async def fly_swarm(
             task.cancel()
         with contextlib.suppress(Exception):
             await asyncio.gather(*tasks, return_exceptions=True)
-    master_df, follower_dfs, summary = memory_logs_frames(logs)
-    return FlightResult(
-        master=master_df,
-        followers=follower_dfs,
-        summary=summary,
-        exit_codes=codes,
-        wall_time_s=time.perf_counter() - wall_start_s,
-        follower_stats={n: node.stats for n, node in nodes.items() if n != "master"},
-    )
+    return FlightResult.from_logs(logs, nodes, codes, wall_start_s)
 
 
 __all__ = ["FlightResult", "fly_swarm"]
