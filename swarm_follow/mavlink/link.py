@@ -517,13 +517,7 @@ class MavlinkLink:
             target = self._target()
             with self.subscribe(("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), is_ours) as sub:
                 await mission.upload(
-                    sub,
-                    self.send,
-                    items,
-                    target,
-                    mission_type=mission_type,
-                    retries=retries,
-                    timeout_s=timeout_s,
+                    mission.Exchange(sub, self.send, target, mission_type, retries, timeout_s), items
                 )
 
     async def clear_mission(
@@ -542,5 +536,5 @@ class MavlinkLink:
 
             with self.subscribe("MISSION_ACK", is_ours) as sub:
                 await mission.clear(
-                    sub, self.send, target, mission_type=mission_type, retries=retries, timeout_s=timeout_s
+                    mission.Exchange(sub, self.send, target, mission_type, retries, timeout_s)
                 )

@@ -11,13 +11,14 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.mavlink.errors import MAVLinkMessage, MissionError, Replies, Send, mission_result_name
 from swarm_follow.missions import MissionItem
 
-__all__ = ["MissionItem", "check", "clear", "upload", "xy_int"]
+__all__ = ["Exchange", "MissionItem", "check", "clear", "upload", "xy_int"]
 
 log = logging.getLogger("swarm_follow.mavlink.link")
 
@@ -61,18 +62,25 @@ def check(item: MissionItem, index: int) -> None:
         raise ValueError(f"mission item {index}: latitude/longitude out of range: {values[4:6]}")
 
 
-async def upload(
-    replies: Replies,
-    send: Send,
-    items: Sequence[MissionItem],
-    target: tuple[int, int],
-    *,
-    mission_type: int,
-    retries: int,
-    timeout_s: float,
-) -> None:
-    """Upload ``items`` to ``target`` (system, component); ``replies`` yields its requests and ACK."""
-    ts, tc = target
+@dataclass(frozen=True)
+class Exchange:
+    """One conversation of the mission protocol: ``replies`` yields the vehicle's answers to it (requests,
+    ACK), ``send`` sends to it; ``target`` is (system, component). When nothing arrives within ``timeout_s``
+    the last message is sent again, at most ``retries`` times in a row."""
+
+    replies: Replies
+    send: Send
+    target: tuple[int, int]
+    mission_type: int
+    retries: int
+    timeout_s: float
+
+
+async def upload(exchange: Exchange, items: Sequence[MissionItem]) -> None:
+    """Upload ``items`` to the exchange's target."""
+    replies, send, mission_type = exchange.replies, exchange.send, exchange.mission_type
+    retries, timeout_s = exchange.retries, exchange.timeout_s
+    ts, tc = exchange.target
     count = len(items)
     last_sent: MAVLinkMessage = mavlink.MAVLink_mission_count_message(ts, tc, count, mission_type)
     what = "MISSION_COUNT"
@@ -122,24 +130,16 @@ async def upload(
         send(last_sent)
 
 
-async def clear(
-    replies: Replies,
-    send: Send,
-    target: tuple[int, int],
-    *,
-    mission_type: int,
-    retries: int,
-    timeout_s: float,
-) -> None:
-    """Delete the mission of ``target`` (MISSION_CLEAR_ALL → MISSION_ACK)."""
-    ts, tc = target
-    for _ in range(retries + 1):
-        send(mavlink.MAVLink_mission_clear_all_message(ts, tc, mission_type))
+async def clear(exchange: Exchange) -> None:
+    """Delete the mission of the exchange's target (MISSION_CLEAR_ALL → MISSION_ACK)."""
+    ts, tc = exchange.target
+    for _ in range(exchange.retries + 1):
+        exchange.send(mavlink.MAVLink_mission_clear_all_message(ts, tc, exchange.mission_type))
         try:
-            ack = await replies.get(timeout_s)
+            ack = await exchange.replies.get(exchange.timeout_s)
         except TimeoutError:
             continue
         if ack.type != mavlink.MAV_MISSION_ACCEPTED:
             raise MissionError(f"mission clear rejected: {mission_result_name(ack.type)}")
         return
-    raise MissionError(f"mission clear: no MISSION_ACK after {retries + 1} attempts")
+    raise MissionError(f"mission clear: no MISSION_ACK after {exchange.retries + 1} attempts")
