@@ -138,10 +138,10 @@ def test_every_sim_and_sitl_option_reaches_the_simulator(
         "base_port": 6000,
     }
     assert started == [
-        ({**same, "seed": 5, "out": ["udpout:127.0.0.1:14550"], "ready_delay_s": 1.0, "host": "127.0.0.2",
-          "wind": "3,90", "gps_noise_m": 0.5, "params": {"SIM_YAW_TILT": 0.0},
-          "truth_log": tmp_path / "truth.csv"},),
-        ({**same, "workdir": tmp_path, "sitl_binary": tmp_path / "ac"},),
+        (sim_command.SimOptions(**same, seed=5, out=["udpout:127.0.0.1:14550"], ready_delay_s=1.0,
+                                host="127.0.0.2", wind="3,90", gps_noise_m=0.5, params={"SIM_YAW_TILT": 0.0},
+                                truth_log=tmp_path / "truth.csv"),),
+        (sitl_command.SitlOptions(**same, workdir=tmp_path, sitl_binary=tmp_path / "ac"),),
     ]  # fmt: skip
 
 

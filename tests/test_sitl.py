@@ -23,6 +23,7 @@ from swarm_follow.sitl import (
     PROJECT_SITL_DIR,
     SitlConfigError,
     SitlNotFound,
+    SitlOptions,
     SitlSwarm,
     SitlSwarmConfig,
     find_copter_defaults,
@@ -162,12 +163,13 @@ def test_bad_swarm_config(kwargs: dict[str, object], message: str, tmp_path: Pat
 
 def test_run_sitl_errors_are_one_line_exit_2(no_sitl_env: Path, tmp_path: Path) -> None:
     err = io.StringIO()
-    assert run_sitl(vehicles=2, workdir=tmp_path, stdout=io.StringIO(), stderr=err) == 2
+    assert run_sitl(SitlOptions(vehicles=2, workdir=tmp_path), stdout=io.StringIO(), stderr=err) == 2
     assert err.getvalue().count("\n") == 1 and "SITL binary not found" in err.getvalue()
     binary = _fake_binary(tmp_path / "arducopter")
     for kwargs in ({"home": "nowhere"}, {"vehicles": 0}, {"base_port": 70000}):
         err = io.StringIO()
-        code = run_sitl(workdir=tmp_path, sitl_binary=binary, stdout=io.StringIO(), stderr=err, **kwargs)  # type: ignore[arg-type]
+        options = SitlOptions(workdir=tmp_path, sitl_binary=binary, **kwargs)  # type: ignore[arg-type]
+        code = run_sitl(options, stdout=io.StringIO(), stderr=err)
         assert code == 2, kwargs
         assert err.getvalue().startswith("error: ") and err.getvalue().count("\n") == 1
 
@@ -231,8 +233,9 @@ def processes_in(folder: Path) -> list[int]:
 
 def _supervisor(workdir: Path, base_port: int, vehicles: int = 2) -> subprocess.Popen[str]:
     code = (
-        "import sys; from swarm_follow.sitl import run_sitl; "
-        f"sys.exit(run_sitl(vehicles={vehicles}, base_port={base_port}, speedup=5, workdir={str(workdir)!r}))"
+        "import sys; from swarm_follow.sitl import SitlOptions, run_sitl; "
+        f"sys.exit(run_sitl(SitlOptions(vehicles={vehicles}, base_port={base_port}, speedup=5, "
+        f"workdir={str(workdir)!r})))"
     )
     return subprocess.Popen(
         [sys.executable, "-c", code],

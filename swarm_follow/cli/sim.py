@@ -36,10 +36,12 @@ def sim(
     ] = None,
 ) -> None:
     """Run the embedded ArduCopter-like simulator: vehicle i on TCP 5760+10·i, like SITL, until Ctrl-C."""
-    from swarm_follow.sim.command import run_sim
+    from swarm_follow.sim.command import SimOptions, run_sim
 
-    code = opt.config_from(
-        run_sim, ctx.params, spacing_m=ground_spacing, params=parse_params("--param", param)
+    code = run_sim(
+        opt.config_from(
+            SimOptions, ctx.params, spacing_m=ground_spacing, params=parse_params("--param", param)
+        )
     )
     raise typer.Exit(code)
 
@@ -64,7 +66,7 @@ def sitl(
     ] = None,
 ) -> None:
     """Run ArduPilot SITL copters: vehicle i on TCP 5760+10·i, sysid i+1, until Ctrl-C."""
-    from swarm_follow.sitl.command import run_sitl
+    from swarm_follow.sitl.command import SitlOptions, run_sitl
 
-    code = opt.config_from(run_sitl, ctx.params, spacing_m=ground_spacing)
+    code = run_sitl(opt.config_from(SitlOptions, ctx.params, spacing_m=ground_spacing))
     raise typer.Exit(code)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from swarm_follow.sim.command import run_sim
+from swarm_follow.sim.command import SimOptions, run_sim
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,18 +28,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gps-noise", type=float, default=0.0, help="GPS position noise std (m)")
     args = parser.parse_args(argv)
     return run_sim(
-        args.vehicles,
-        args.home,
-        args.layout,
-        args.speedup,
-        args.seed,
-        args.out,
-        args.ready_delay,
-        host=args.host,
-        base_port=args.base_port,
-        spacing_m=args.spacing,
-        wind=args.wind,
-        gps_noise_m=args.gps_noise,
+        SimOptions(
+            vehicles=args.vehicles,
+            home=args.home,
+            layout=args.layout,
+            spacing_m=args.spacing,
+            speedup=args.speedup,
+            base_port=args.base_port,
+            seed=args.seed,
+            out=args.out,
+            ready_delay_s=args.ready_delay,
+            host=args.host,
+            wind=args.wind,
+            gps_noise_m=args.gps_noise,
+        )
     )
 
 

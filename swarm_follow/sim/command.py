@@ -1,7 +1,9 @@
 """``swarm-follow sim``: run the embedded simulator with N vehicles on SITL's ports until Ctrl-C.
 
-:func:`run_sim` is a plain function (the CLI is a thin wrapper): it validates its inputs (one error line and
-exit code 2 on bad input), prints where each vehicle listens, serves until SIGINT/SIGTERM and returns 0.
+:func:`run_sim` is a plain function of a :class:`SimOptions` (the CLI is a thin wrapper that fills one in): it
+validates its inputs (one error line and exit code 2 on bad input), prints where each vehicle listens, serves
+until SIGINT/SIGTERM and returns 0. :class:`VehicleOptions`, the flags it shares with ``swarm-follow sitl``,
+are also the start of :class:`swarm_follow.sitl.command.SitlOptions`.
 
 ``--out udpout:HOST:PORT`` (repeatable) adds a UDP link per vehicle: every vehicle sends to that same
 address from its own socket (a GCS on 14550 sees all of them, told apart by system id) and answers what it
@@ -20,6 +22,7 @@ import math
 import signal
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
@@ -68,51 +71,64 @@ def parse_wind(text: str) -> tuple[float, float, float]:
     return (speed * math.cos(to_rad), speed * math.sin(to_rad), 0.0)
 
 
-def run_sim(
-    vehicles: int = 1,
-    home: str = "39.4825,-0.3465,10,0",
-    layout: str = "line",
-    speedup: float = 1.0,
-    seed: int = 0,
-    out: list[str] | None = None,
-    ready_delay_s: float = 3.0,
-    *,
-    host: str = "127.0.0.1",
-    base_port: int = 5760,
-    spacing_m: float = 5.0,
-    wind: str = "",
-    gps_noise_m: float = 0.0,
-    params: dict[str, float] | None = None,
-    truth_log: str | Path | None = None,
-    stdout: TextIO | None = None,
-    stderr: TextIO | None = None,
-) -> int:
+@dataclass
+class VehicleOptions:
+    """The flags of ``swarm-follow sim`` and ``swarm-follow sitl`` alike (``swarm-follow run`` passes these to
+    either backend): how many vehicles, vehicle 0's home (``LAT,LON[,ALT[,HDG]]``), the ground layout and
+    spacing, the speed-up and the TCP port of vehicle 0 (+10 per vehicle)."""
+
+    vehicles: int = 1
+    home: str = "39.4825,-0.3465,10,0"
+    layout: str = "line"
+    spacing_m: float = 5.0
+    speedup: float = 1.0
+    base_port: int = 5760
+
+
+@dataclass
+class SimOptions(VehicleOptions):
+    """``swarm-follow sim``'s options: the shared ones, then the seed of gusts and GPS noise, extra
+    ``udpout:HOST:PORT`` streams, the EKF/GPS ready delay, the listen address, the wind (``SPEED,FROM_DEG``),
+    the GPS noise (1σ), ``SIM_*`` parameters and where to write the truth log (None: nowhere)."""
+
+    seed: int = 0
+    out: list[str] | None = None
+    ready_delay_s: float = 3.0
+    host: str = "127.0.0.1"
+    wind: str = ""
+    gps_noise_m: float = 0.0
+    params: dict[str, float] = field(default_factory=dict)
+    truth_log: str | Path | None = None
+
+
+def run_sim(options: SimOptions, *, stdout: TextIO | None = None, stderr: TextIO | None = None) -> int:
     """Run the simulator until SIGINT/SIGTERM. Returns the exit code (0 clean, 2 bad input, 1 cannot listen)."""
     so = stdout if stdout is not None else sys.stdout
     se = stderr if stderr is not None else sys.stderr
+    o = options
     try:
-        lat, lon, alt, hdg = parse_home(home)
-        wind_ned = parse_wind(wind)
-        specs = [parse_connection(o) for o in (out or [])]
+        lat, lon, alt, hdg = parse_home(o.home)
+        wind_ned = parse_wind(o.wind)
+        specs = [parse_connection(text) for text in (o.out or [])]
         for spec in specs:
             if spec.kind != "udpout":
                 raise SimArgumentError(f"--out must be udpout:HOST:PORT, got {spec.text or spec!s}")
-        if not 1 <= base_port <= 65535 - 10 * max(vehicles - 1, 0):
-            raise SimArgumentError(f"--base-port {base_port} leaves no room for {vehicles} vehicles")
+        if not 1 <= o.base_port <= 65535 - 10 * max(o.vehicles - 1, 0):
+            raise SimArgumentError(f"--base-port {o.base_port} leaves no room for {o.vehicles} vehicles")
         config = SimConfig(
-            n_vehicles=vehicles,
+            n_vehicles=o.vehicles,
             home_lat_deg=lat,
             home_lon_deg=lon,
             home_alt_m=alt,
             home_heading_deg=hdg,
-            layout=layout,
-            spacing_m=spacing_m,
-            speedup=speedup,
-            seed=seed,
-            ready_delay_s=ready_delay_s,
+            layout=o.layout,
+            spacing_m=o.spacing_m,
+            speedup=o.speedup,
+            seed=o.seed,
+            ready_delay_s=o.ready_delay_s,
             wind_ned_m_s=wind_ned,
-            gps_noise_m=gps_noise_m,
-            params=dict(params or {}),
+            gps_noise_m=o.gps_noise_m,
+            params=dict(o.params),
         )
         world = SimWorld(config)
     except (SimArgumentError, SimConfigError, ConnectionStringError) as exc:
@@ -120,16 +136,16 @@ def run_sim(
         return 2
     wall_start_s = time.monotonic()
     truth_csv = None
-    if truth_log is not None:
+    if o.truth_log is not None:
         from swarm_follow.runlog import TRUTH_COLUMNS, CsvLog
 
         try:
-            truth_csv = CsvLog(Path(truth_log), TRUTH_COLUMNS)
+            truth_csv = CsvLog(Path(o.truth_log), TRUTH_COLUMNS)
         except OSError as exc:
-            print(f"error: cannot write --truth-log {truth_log}: {exc.strerror or exc}", file=se)
+            print(f"error: cannot write --truth-log {o.truth_log}: {exc.strerror or exc}", file=se)
             return 2
     try:
-        asyncio.run(_serve(world, host, base_port, [str(s) for s in specs], so, truth_csv))
+        asyncio.run(_serve(world, o.host, o.base_port, [str(s) for s in specs], so, truth_csv))
     except OSError as exc:
         print(f"error: cannot listen: {exc}", file=se)
         return 1
@@ -141,7 +157,7 @@ def run_sim(
     wall_s = time.monotonic() - wall_start_s
     print(
         f"simulator stopped: {world.time_s:.1f} s simulated in {wall_s:.1f} s wall"
-        f" (speedup {speedup:g}); {world.dropped_s:.2f} s dropped when the host fell behind",
+        f" (speedup {o.speedup:g}); {world.dropped_s:.2f} s dropped when the host fell behind",
         file=so,
     )
     return 0
@@ -191,4 +207,4 @@ async def _wait_either(ready: asyncio.Event, server: asyncio.Task[None]) -> None
         server.result()  # raises the OSError of a port in use
 
 
-__all__ = ["SimArgumentError", "parse_home", "parse_wind", "run_sim"]
+__all__ = ["SimArgumentError", "SimOptions", "VehicleOptions", "parse_home", "parse_wind", "run_sim"]

@@ -14,11 +14,11 @@ process that owns a :class:`SitlSwarm` is the supervisor for as long as the copt
 offsets: what the autotest flies with) when an ArduPilot tree is found, followed by the project's
 ``sitl/*.parm`` (see ``sitl/README.md``).
 
-:func:`run_sitl` is the ``swarm-follow sitl`` command.
+:func:`run_sitl` is the ``swarm-follow sitl`` command (its options a :class:`SitlOptions`).
 """
 
 from swarm_follow.sitl import launcher as _launcher
-from swarm_follow.sitl.command import run_sitl
+from swarm_follow.sitl.command import SitlOptions, run_sitl
 from swarm_follow.sitl.launcher import *  # noqa: F403  (its __all__: the names listed once, there)
 
-__all__ = [*_launcher.__all__, "run_sitl"]
+__all__ = [*_launcher.__all__, "SitlOptions", "run_sitl"]

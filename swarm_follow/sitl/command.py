@@ -1,6 +1,7 @@
 """``swarm-follow sitl``: start N ArduCopter SITL instances and supervise them until Ctrl-C.
 
-:func:`run_sitl` mirrors :func:`swarm_follow.sim.command.run_sim` (same flags, same output): it validates
+:func:`run_sitl` mirrors :func:`swarm_follow.sim.command.run_sim` (same flags, the
+:class:`~swarm_follow.sim.command.VehicleOptions` that start its :class:`SitlOptions`; same output): it validates
 its inputs (one ``error:`` line and exit code 2 on bad input or when no SITL binary is found), starts the
 instances, prints ``vehicle i (sysid s): tcp:127.0.0.1:PORT`` per vehicle once each listens (flushed, so a
 supervising process such as ``swarm-follow run --backend ardupilot`` can read them), and stays alive as
@@ -15,10 +16,11 @@ import contextlib
 import signal
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from swarm_follow.sim.command import SimArgumentError, parse_home
+from swarm_follow.sim.command import SimArgumentError, VehicleOptions, parse_home
 from swarm_follow.sitl.launcher import (
     SitlConfigError,
     SitlError,
@@ -29,37 +31,34 @@ from swarm_follow.sitl.launcher import (
 )
 
 
-def run_sitl(
-    vehicles: int = 1,
-    home: str = "39.4825,-0.3465,10,0",
-    layout: str = "line",
-    speedup: float = 1.0,
-    *,
-    base_port: int = 5760,
-    spacing_m: float = 5.0,
-    workdir: Path | str | None = None,
-    sitl_binary: Path | str | None = None,
-    defaults: list[Path] | None = None,
-    stdout: TextIO | None = None,
-    stderr: TextIO | None = None,
-) -> int:
-    """Run SITL instances until SIGINT/SIGTERM (see the module docstring). ``workdir`` None: ``./sitl``.
+@dataclass
+class SitlOptions(VehicleOptions):
+    """``swarm-follow sitl``'s options: the flags shared with ``swarm-follow sim``, then the folder of the
+    instances' working directories (None: ``./sitl``), the ``arducopter`` binary (None: looked up) and extra
+    parameter defaults files. ``home`` may also be a name from ``sitl/locations.txt`` (e.g. ``UPV``)."""
 
-    ``home`` is ``LAT,LON[,ALT[,HDG]]`` or a name from ``sitl/locations.txt`` (e.g. ``UPV``)."""
+    workdir: Path | str | None = None
+    sitl_binary: Path | str | None = None
+    defaults: list[Path] | None = None
+
+
+def run_sitl(options: SitlOptions, *, stdout: TextIO | None = None, stderr: TextIO | None = None) -> int:
+    """Run SITL instances until SIGINT/SIGTERM (see the module docstring)."""
     so = stdout if stdout is not None else sys.stdout
     se = stderr if stderr is not None else sys.stderr
+    o = options
     try:
-        home_tuple = parse_home(load_locations().get(home.strip().upper(), home))
+        home_tuple = parse_home(load_locations().get(o.home.strip().upper(), o.home))
         config = SitlSwarmConfig(
-            n_vehicles=vehicles,
-            workdir=Path(workdir) if workdir is not None else Path("sitl"),
+            n_vehicles=o.vehicles,
+            workdir=Path(o.workdir) if o.workdir is not None else Path("sitl"),
             home=home_tuple,
-            layout=layout,
-            spacing_m=spacing_m,
-            base_port=base_port,
-            speedup=speedup,
-            binary=Path(sitl_binary) if sitl_binary is not None else None,
-            defaults=defaults,
+            layout=o.layout,
+            spacing_m=o.spacing_m,
+            base_port=o.base_port,
+            speedup=o.speedup,
+            binary=Path(o.sitl_binary) if o.sitl_binary is not None else None,
+            defaults=o.defaults,
         )
         swarm = SitlSwarm(config)
     except SitlNotFound as exc:
@@ -120,4 +119,4 @@ async def _supervise(swarm: SitlSwarm, so: TextIO, se: TextIO) -> int:
                 loop.remove_signal_handler(sig)
 
 
-__all__ = ["run_sitl"]
+__all__ = ["SitlOptions", "run_sitl"]

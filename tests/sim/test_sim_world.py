@@ -15,7 +15,7 @@ from simgcs import M, SimGcs
 
 from swarm_follow.mavlink.connection import StreamPairStream
 from swarm_follow.sim import SimConfig, SimConfigError, SimWorld
-from swarm_follow.sim.command import run_sim
+from swarm_follow.sim.command import SimOptions, run_sim
 from swarm_follow.vtime import run_virtual
 from tests.helpers import free_base_port
 
@@ -146,7 +146,7 @@ async def test_tcp_servers_per_vehicle_with_several_clients_each() -> None:
 )
 def test_run_sim_rejects_bad_input_with_one_line_and_code_2(kwargs: dict[str, object], message: str) -> None:
     out, err = io.StringIO(), io.StringIO()
-    assert run_sim(**kwargs, stdout=out, stderr=err) == 2  # type: ignore[arg-type]
+    assert run_sim(SimOptions(**kwargs), stdout=out, stderr=err) == 2  # type: ignore[arg-type]
     lines = err.getvalue().strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
 
