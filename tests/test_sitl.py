@@ -111,17 +111,17 @@ def test_project_param_file_and_parser(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("layout", "heading_deg"), [("line", 0.0), ("line", 30.0), ("grid", 135.0)])
 def test_ground_homes_match_the_embedded_layout(layout: str, heading_deg: float) -> None:
-    sim = SimConfig(n_vehicles=5, home_heading_deg=heading_deg, layout=layout, spacing_m=5.0)
+    sim = SimConfig(n_vehicles=5, home=(39.4825, -0.3465, 10.0, heading_deg), layout=layout, spacing_m=5.0)
     from swarm_follow.core.geo import LocalFrame
 
-    frame = LocalFrame(sim.home_lat_deg, sim.home_lon_deg, sim.home_alt_m)
-    homes = ground_homes((sim.home_lat_deg, sim.home_lon_deg, sim.home_alt_m, heading_deg), 5, 5.0, layout)
+    frame = LocalFrame(*sim.home[:3])
+    homes = ground_homes(sim.home, 5, 5.0, layout)
     for (lat_deg, lon_deg, alt_m, hdg_deg), (north_m, east_m) in zip(
         homes, sim.ground_offsets_m(), strict=True
     ):
         got_n, got_e, _ = frame.to_ned(lat_deg, lon_deg, alt_m)
         assert math.hypot(got_n - north_m, got_e - east_m) < 0.01
-        assert hdg_deg == heading_deg and alt_m == sim.home_alt_m
+        assert hdg_deg == heading_deg and alt_m == sim.home[2]
 
 
 def test_instance_argv_ports_and_workdirs(no_sitl_env: Path, tmp_path: Path) -> None:

@@ -119,10 +119,7 @@ async def fly_virtual_async(
     world = SimWorld(
         SimConfig(
             n_vehicles=plan.n_uavs,
-            home_lat_deg=settings.home[0],
-            home_lon_deg=settings.home[1],
-            home_alt_m=settings.home[2],
-            home_heading_deg=settings.home[3],
+            home=settings.home,
             layout="line",
             spacing_m=GROUND_SPACING_M,
             ready_delay_s=0.0,

@@ -107,7 +107,7 @@ def run_sim(options: SimOptions, *, stdout: TextIO | None = None, stderr: TextIO
     se = stderr if stderr is not None else sys.stderr
     o = options
     try:
-        lat, lon, alt, hdg = parse_home(o.home)
+        home = parse_home(o.home)
         wind_ned = parse_wind(o.wind)
         specs = [parse_connection(text) for text in (o.out or [])]
         for spec in specs:
@@ -117,10 +117,7 @@ def run_sim(options: SimOptions, *, stdout: TextIO | None = None, stderr: TextIO
             raise SimArgumentError(f"--base-port {o.base_port} leaves no room for {o.vehicles} vehicles")
         config = SimConfig(
             n_vehicles=o.vehicles,
-            home_lat_deg=lat,
-            home_lon_deg=lon,
-            home_alt_m=alt,
-            home_heading_deg=hdg,
+            home=home,
             layout=o.layout,
             spacing_m=o.spacing_m,
             speedup=o.speedup,

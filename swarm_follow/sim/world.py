@@ -50,10 +50,8 @@ class SimConfig:
     """Everything that defines a simulated world."""
 
     n_vehicles: int = 1
-    home_lat_deg: float = 39.4825
-    home_lon_deg: float = -0.3465
-    home_alt_m: float = 10.0
-    home_heading_deg: float = 0.0
+    home: tuple[float, float, float, float] = (39.4825, -0.3465, 10.0, 0.0)
+    """Vehicle 0's home: latitude °, longitude °, altitude m AMSL, heading ° (as ``parse_home`` gives it)."""
     layout: str = "line"
     spacing_m: float = 5.0
     speedup: float = 1.0
@@ -73,11 +71,13 @@ class SimConfig:
             raise SimConfigError(f"n_vehicles must be an integer 1..250, got {self.n_vehicles!r}")
         if not self.sysid_base >= 1 or self.sysid_base + self.n_vehicles - 1 > 255:
             raise SimConfigError("system ids must stay within 1..255")
-        for name in ("home_lat_deg", "home_lon_deg", "home_alt_m", "home_heading_deg", "spacing_m"):
-            if not math.isfinite(getattr(self, name)):
+        lat, lon, alt, hdg = self.home
+        for name, value in (("home latitude", lat), ("home longitude", lon), ("home altitude", alt),
+                            ("home heading", hdg), ("spacing_m", self.spacing_m)):  # fmt: skip
+            if not math.isfinite(value):
                 raise SimConfigError(f"{name} must be finite")
-        if abs(self.home_lat_deg) > 90 or abs(self.home_lon_deg) > 180:
-            raise SimConfigError(f"home {self.home_lat_deg},{self.home_lon_deg} is not a valid lat,lon")
+        if abs(lat) > 90 or abs(lon) > 180:
+            raise SimConfigError(f"home {lat},{lon} is not a valid lat,lon")
         if self.layout not in LAYOUTS:
             raise SimConfigError(f"layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
         if not (math.isfinite(self.speedup) and 0.01 <= self.speedup <= 1000):
@@ -93,7 +93,7 @@ class SimConfig:
 
     def ground_offsets_m(self) -> list[tuple[float, float]]:
         """(north_m, east_m) of every vehicle's start point from the world home."""
-        psi = math.radians(self.home_heading_deg)
+        psi = math.radians(self.home[3])
         cols = math.ceil(math.sqrt(self.n_vehicles))
         out = []
         for i in range(self.n_vehicles):
@@ -158,7 +158,8 @@ class SimWorld:
     def __init__(self, config: SimConfig) -> None:
         config.validate()
         self.config = config
-        self.frame = LocalFrame(config.home_lat_deg, config.home_lon_deg, config.home_alt_m)
+        home_lat_deg, home_lon_deg, home_alt_m, home_heading_deg = config.home
+        self.frame = LocalFrame(home_lat_deg, home_lon_deg, home_alt_m)
         self.vehicles: list[SimCopter] = []
         self.ground_ned_m: list[tuple[float, float]] = config.ground_offsets_m()
         for i, (north, east) in enumerate(self.ground_ned_m):
@@ -167,8 +168,8 @@ class SimWorld:
                 copter = SimCopter(
                     lat,
                     lon,
-                    config.home_alt_m,
-                    heading_deg=config.home_heading_deg,
+                    home_alt_m,
+                    heading_deg=home_heading_deg,
                     sysid=config.sysid_base + i,
                     ready_delay_s=config.ready_delay_s,
                     wind_ned_m_s=config.wind_ned_m_s,

@@ -21,7 +21,7 @@ from tests.helpers import free_base_port
 
 
 def test_line_and_grid_layouts_rotate_with_the_home_heading() -> None:
-    line = SimConfig(n_vehicles=3, spacing_m=5.0, home_heading_deg=90.0).ground_offsets_m()
+    line = SimConfig(n_vehicles=3, spacing_m=5.0, home=(39.4825, -0.3465, 10.0, 90.0)).ground_offsets_m()
     assert line[0] == pytest.approx((0.0, 0.0))
     assert line[2] == pytest.approx((-10.0, 0.0), abs=1e-9)  # facing east, "right" is south
     grid = SimConfig(n_vehicles=5, layout="grid", spacing_m=4.0).ground_offsets_m()
@@ -38,7 +38,7 @@ def test_line_and_grid_layouts_rotate_with_the_home_heading() -> None:
     ("kwargs", "match"),
     [
         ({"n_vehicles": 0}, "n_vehicles"),
-        ({"home_lat_deg": 91.0}, "lat"),
+        ({"home": (91.0, 0.0, 10.0, 0.0)}, "lat"),
         ({"layout": "spiral"}, "layout"),
         ({"speedup": 0.0}, "speedup"),
         ({"physics_rate_hz": 1.0}, "physics_rate_hz"),
