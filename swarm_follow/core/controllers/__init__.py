@@ -39,60 +39,12 @@ integral, and the acceleration limit keeps the command where it was. Non-finite 
 
 from __future__ import annotations
 
-from swarm_follow.core.controllers.laws import (
-    FfPidController,
-    FollowMeController,
-    PredictController,
-    ThesisPidController,
-    VelocityController,
-)
-from swarm_follow.core.controllers.registry import (
-    ARDUPILOT_FOLLOW,
-    AUTOPILOT_LAWS,
-    CONTROLLERS,
-    DEFAULT_CONTROLLER,
-    TUNING_RANGES,
-    ParamRange,
-    controller_names,
-    controller_params,
-    law_names,
-    make_controller,
-    param_ranges,
-)
-from swarm_follow.core.controllers.slot import (
-    Command,
-    CommandLimits,
-    ControlError,
-    Controller,
-    OwnState,
-    SlotTarget,
-    limit_velocity,
-    slot_target,
-)
+# Each module's __all__: the names listed once, there.
+from swarm_follow.core.controllers import laws as _laws
+from swarm_follow.core.controllers import registry as _registry
+from swarm_follow.core.controllers import slot as _slot
+from swarm_follow.core.controllers.laws import *  # noqa: F403
+from swarm_follow.core.controllers.registry import *  # noqa: F403
+from swarm_follow.core.controllers.slot import *  # noqa: F403
 
-__all__ = [
-    "ARDUPILOT_FOLLOW",
-    "AUTOPILOT_LAWS",
-    "CONTROLLERS",
-    "DEFAULT_CONTROLLER",
-    "TUNING_RANGES",
-    "Command",
-    "CommandLimits",
-    "ControlError",
-    "Controller",
-    "FfPidController",
-    "FollowMeController",
-    "OwnState",
-    "ParamRange",
-    "PredictController",
-    "SlotTarget",
-    "ThesisPidController",
-    "VelocityController",
-    "controller_names",
-    "controller_params",
-    "law_names",
-    "limit_velocity",
-    "make_controller",
-    "param_ranges",
-    "slot_target",
-]
+__all__ = [*_laws.__all__, *_registry.__all__, *_slot.__all__]

@@ -21,6 +21,14 @@ from swarm_follow.core.controllers.slot import (
 )
 from swarm_follow.core.gains import DEFAULT_GAINS, THESIS_GAINS_D, THESIS_GAINS_NE
 
+__all__ = [
+    "FfPidController",
+    "FollowMeController",
+    "PredictController",
+    "ThesisPidController",
+    "VelocityController",
+]
+
 
 class FollowMeController:
     """``followme`` (thesis v0): position target = slot, yaw = master heading."""

@@ -17,6 +17,20 @@ from swarm_follow.core.controllers.laws import (
 )
 from swarm_follow.core.controllers.slot import CommandLimits, ControlError, Controller
 
+__all__ = [
+    "ARDUPILOT_FOLLOW",
+    "AUTOPILOT_LAWS",
+    "CONTROLLERS",
+    "DEFAULT_CONTROLLER",
+    "TUNING_RANGES",
+    "ParamRange",
+    "controller_names",
+    "controller_params",
+    "law_names",
+    "make_controller",
+    "param_ranges",
+]
+
 _CONTROLLER_CLASSES: dict[str, type] = {
     "followme": FollowMeController,
     "predict": PredictController,

@@ -11,6 +11,17 @@ import numpy as np
 
 from swarm_follow.core.estimation import MasterEstimate
 
+__all__ = [
+    "Command",
+    "CommandLimits",
+    "ControlError",
+    "Controller",
+    "OwnState",
+    "SlotTarget",
+    "limit_velocity",
+    "slot_target",
+]
+
 
 class ControlError(ValueError):
     """Invalid controller input (non-finite state or target) or configuration."""
