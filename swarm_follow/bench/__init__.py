@@ -7,127 +7,34 @@ figures), :mod:`.run` (the driver, :func:`run_bench`), :mod:`.scale` (the real-t
 :mod:`.cli` (the one command line, also behind ``swarm-follow bench``).
 """
 
-from swarm_follow.bench.checks import (
-    Check,
-    evaluate_reproduction,
-    evaluate_targets,
-    format_checks,
-    mission_report,
-    speed_check,
-    speed_summary,
-)
+# Each module's __all__: the names listed once, there (the command line's helpers named here).
+from swarm_follow.bench import checks as _checks
+from swarm_follow.bench import flight as _flight
+from swarm_follow.bench import matrix as _matrix
+from swarm_follow.bench import plots as _plots
+from swarm_follow.bench import results as _results
+from swarm_follow.bench import run as _run
+from swarm_follow.bench import scale as _scale
+from swarm_follow.bench.checks import *  # noqa: F403
 from swarm_follow.bench.cli import _floats, _names, _percentages, main, parse_args
-from swarm_follow.bench.flight import (
-    FlightOutcome,
-    analyse_flight,
-    describe_exception,
-    empty_outcome,
-    fly_spec,
-    outcome_from_logs,
-    outcome_from_result,
-)
-from swarm_follow.bench.matrix import (
-    ARDUPILOT_FOLLOW,
-    DEFAULT_ESTIMATOR,
-    DEFAULT_LAW,
-    DEFAULT_PERIODS_S,
-    PREDICTION_SWEEPS_S,
-    THESIS_LAWS,
-    BenchError,
-    FlightSpec,
-    build_matrix,
-    check_axes,
-    effective_param,
-    network_conditions,
-    normalize_params,
-    runner_takes_controller_params,
-)
-from swarm_follow.bench.plots import figure_error_vs_time, figure_sweep, write_plots
-from swarm_follow.bench.results import (
-    ERRORS_CSV,
-    FLIGHTS_CSV,
-    REPORT_MD,
-    load_outcomes,
-    load_rows,
-    markdown_report,
-    write_results,
-)
-from swarm_follow.bench.run import finish_bench, report, run_bench, run_flights
-from swarm_follow.bench.scale import (
-    BASELINE_CSV,
-    CPU_CSV,
-    STARTUP_READY_TEXT,
-    CpuSampler,
-    analyse_scale_run,
-    bare_sleep_lateness,
-    format_scale_row,
-    measure_node_startup,
-    read_proc_cpu,
-    read_proc_rss_mb,
-    run_scale,
-    scale_checks,
-    scale_markdown,
-)
+from swarm_follow.bench.flight import *  # noqa: F403
+from swarm_follow.bench.matrix import *  # noqa: F403
+from swarm_follow.bench.plots import *  # noqa: F403
+from swarm_follow.bench.results import *  # noqa: F403
+from swarm_follow.bench.run import *  # noqa: F403
+from swarm_follow.bench.scale import *  # noqa: F403
 
 __all__ = [
-    "ARDUPILOT_FOLLOW",
-    "BASELINE_CSV",
-    "CPU_CSV",
-    "DEFAULT_ESTIMATOR",
-    "DEFAULT_LAW",
-    "DEFAULT_PERIODS_S",
-    "ERRORS_CSV",
-    "FLIGHTS_CSV",
-    "PREDICTION_SWEEPS_S",
-    "REPORT_MD",
-    "STARTUP_READY_TEXT",
-    "THESIS_LAWS",
-    "BenchError",
-    "Check",
-    "CpuSampler",
-    "FlightOutcome",
-    "FlightSpec",
+    *_checks.__all__,
     "_floats",
     "_names",
     "_percentages",
-    "analyse_flight",
-    "analyse_scale_run",
-    "bare_sleep_lateness",
-    "build_matrix",
-    "check_axes",
-    "describe_exception",
-    "effective_param",
-    "empty_outcome",
-    "evaluate_reproduction",
-    "evaluate_targets",
-    "figure_error_vs_time",
-    "figure_sweep",
-    "finish_bench",
-    "fly_spec",
-    "format_checks",
-    "format_scale_row",
-    "load_outcomes",
-    "load_rows",
     "main",
-    "markdown_report",
-    "measure_node_startup",
-    "mission_report",
-    "network_conditions",
-    "normalize_params",
-    "outcome_from_logs",
-    "outcome_from_result",
     "parse_args",
-    "read_proc_cpu",
-    "read_proc_rss_mb",
-    "report",
-    "run_bench",
-    "run_flights",
-    "run_scale",
-    "runner_takes_controller_params",
-    "scale_checks",
-    "scale_markdown",
-    "speed_check",
-    "speed_summary",
-    "write_plots",
-    "write_results",
+    *_flight.__all__,
+    *_matrix.__all__,
+    *_plots.__all__,
+    *_results.__all__,
+    *_run.__all__,
+    *_scale.__all__,
 ]

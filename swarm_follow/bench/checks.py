@@ -26,6 +26,16 @@ from swarm_follow.bench.matrix import (
     THESIS_PERIOD_S,
 )
 
+__all__ = [
+    "Check",
+    "evaluate_reproduction",
+    "evaluate_targets",
+    "format_checks",
+    "mission_report",
+    "speed_check",
+    "speed_summary",
+]
+
 # "slightly better" = 0 < relative RMS improvement <= SLIGHT_MAX; "much better" = improvement > SLIGHT_MAX.
 SLIGHT_MAX = 0.30
 OVERSHOOT_MIN_M = 0.5

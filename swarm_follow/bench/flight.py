@@ -19,6 +19,16 @@ from swarm_follow import runlog, runner
 from swarm_follow.bench.matrix import BenchError, FlightSpec
 from swarm_follow.core import controllers, metrics
 
+__all__ = [
+    "FlightOutcome",
+    "analyse_flight",
+    "describe_exception",
+    "empty_outcome",
+    "fly_spec",
+    "outcome_from_logs",
+    "outcome_from_result",
+]
+
 SLOT_SPEED_LIMIT_M_S = controllers.CommandLimits().max_speed_h_m_s
 """The fastest a follower commands itself horizontally (its command limit)."""
 COPTER_ACCEL_LIMIT_M_S2 = controllers.CommandLimits().max_accel_m_s2

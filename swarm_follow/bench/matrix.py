@@ -16,6 +16,23 @@ from swarm_follow import missions, runner
 from swarm_follow.core import controllers, estimation
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW
 
+__all__ = [
+    "ARDUPILOT_FOLLOW",
+    "DEFAULT_ESTIMATOR",
+    "DEFAULT_LAW",
+    "DEFAULT_PERIODS_S",
+    "PREDICTION_SWEEPS_S",
+    "THESIS_LAWS",
+    "BenchError",
+    "FlightSpec",
+    "build_matrix",
+    "check_axes",
+    "effective_param",
+    "network_conditions",
+    "normalize_params",
+    "runner_takes_controller_params",
+]
+
 THESIS_LAWS: tuple[str, ...] = ("followme", "predict", "velocity", "pid")
 THESIS_ESTIMATORS: tuple[str, ...] = ("none", "cv")
 DEFAULT_LAW = controllers.DEFAULT_CONTROLLER

@@ -19,6 +19,12 @@ from swarm_follow.bench.matrix import (
     THESIS_PERIOD_S,
 )
 
+__all__ = [
+    "figure_error_vs_time",
+    "figure_sweep",
+    "write_plots",
+]
+
 
 def _pyplot() -> Any:
     import matplotlib

@@ -14,6 +14,16 @@ from swarm_follow.bench.checks import Check, mission_report, speed_summary
 from swarm_follow.bench.flight import FlightOutcome
 from swarm_follow.bench.matrix import DEFAULT_LAW, MISSION_FOLLOWERS, BenchError
 
+__all__ = [
+    "ERRORS_CSV",
+    "FLIGHTS_CSV",
+    "REPORT_MD",
+    "load_outcomes",
+    "load_rows",
+    "markdown_report",
+    "write_results",
+]
+
 FLIGHTS_CSV = "flights.csv"
 FOLLOWERS_CSV = "followers.csv"
 ERRORS_CSV = "errors.csv"

@@ -52,6 +52,13 @@ from swarm_follow.bench.results import (
 )
 from swarm_follow.bench.scale import SCALE_COUNTS, run_scale
 
+__all__ = [
+    "finish_bench",
+    "report",
+    "run_bench",
+    "run_flights",
+]
+
 
 def run_flights(
     specs: Sequence[FlightSpec],

@@ -24,6 +24,22 @@ from swarm_follow.bench.flight import REALTIME_BASE_PORT, REALTIME_BROADCAST, de
 from swarm_follow.bench.matrix import DEFAULT_ESTIMATOR, DEFAULT_LAW, FINE_PERIOD_S, REFERENCE_MISSION
 from swarm_follow.bench.results import markdown_table
 
+__all__ = [
+    "BASELINE_CSV",
+    "CPU_CSV",
+    "STARTUP_READY_TEXT",
+    "CpuSampler",
+    "analyse_scale_run",
+    "bare_sleep_lateness",
+    "format_scale_row",
+    "measure_node_startup",
+    "read_proc_cpu",
+    "read_proc_rss_mb",
+    "run_scale",
+    "scale_checks",
+    "scale_markdown",
+]
+
 SCALE_COUNTS: tuple[int, ...] = (1, 5, 10, 20, 50)
 
 
