@@ -9,9 +9,9 @@ compass heading ψ at the same instant (body offset ``right_m`` = x, ``forward_m
     slot_e = master_e + right·cosψ + forward·sinψ
     slot_d = master_d + down
 
-and the slot error is ``|follower − slot|`` (3-D, :func:`slot_error_m`; ``horizontal=True`` for the N/E part
-only). The master's truth is sampled at its own times; it is interpolated at each follower sample time:
-position linearly, heading linearly on the *unwrapped* angle (so a master turning through ±π interpolates
+and the slot error is ``|follower − slot|`` (:func:`slot_error_ned_m` the vector, :func:`error_norm_m` its
+length: 3-D, or ``horizontal=True`` for the N/E part only). The master's truth is sampled at its own times;
+it is interpolated at each follower sample time: position linearly, heading linearly on the *unwrapped* angle (so a master turning through ±π interpolates
 the short way, as it really turned). Follower samples outside the master's time span give NaN, which the
 summaries ignore. The run summary reports both ``rms_error_m`` (3-D) and ``rms_error_h_m`` (horizontal).
 
@@ -21,7 +21,7 @@ Only the following phase counts: from the master's first mission command to its 
 Slot error against the formation frame
 --------------------------------------
 The slots turn with the *formation frame* (:mod:`swarm_follow.core.formation_frame`), a governed heading every
-follower computes from the master's packets and logs (``frame_heading_rad``). :func:`frame_slot_error_m` is
+follower computes from the master's packets and logs (``frame_heading_rad``). :func:`frame_slot_error_ned_m` is
 the follower against the slot laid out from the master's *true* position and that heading: what the system
 promises. Beside the error against the true heading it separates the follower's tracking (this one) from
 the formation's deliberate lag behind a master that yaws faster than the slots can fly.
@@ -161,32 +161,7 @@ def slot_error_ned_m(
     return fp - slot_position_ned_m(mp, mh, off, offset_down_m)
 
 
-def slot_error_m(
-    master_t_s: ArrayLike,
-    master_ned_m: ArrayLike,
-    master_heading_rad: ArrayLike,
-    follower_t_s: ArrayLike,
-    follower_ned_m: ArrayLike,
-    offset_body_m: ArrayLike,
-    offset_down_m: ArrayLike = 0.0,
-    *,
-    horizontal: bool = False,
-) -> FloatArray:
-    """Distance (M,) from each follower sample to its slot computed from the master's true pose at the same
-    instant (3-D, or N/E only with ``horizontal=True``). NaN outside the master's time span."""
-    e = slot_error_ned_m(
-        master_t_s,
-        master_ned_m,
-        master_heading_rad,
-        follower_t_s,
-        follower_ned_m,
-        offset_body_m,
-        offset_down_m,
-    )
-    return np.asarray(np.linalg.norm(e[:, :2] if horizontal else e, axis=1), dtype=np.float64)
-
-
-def frame_slot_error_m(
+def frame_slot_error_ned_m(
     master_t_s: ArrayLike,
     master_ned_m: ArrayLike,
     follower_t_s: ArrayLike,
@@ -194,11 +169,9 @@ def frame_slot_error_m(
     frame_heading_rad: ArrayLike,
     offset_body_m: ArrayLike,
     offset_down_m: ArrayLike = 0.0,
-    *,
-    horizontal: bool = False,
 ) -> FloatArray:
-    """Distance (M,) from each follower sample to its slot laid out from the master's true position at the
-    same instant and the formation frame heading the follower logged for that sample (M,). NaN outside the
+    """Error vector follower − slot (M, 3), the slot laid out from the master's true position at the same
+    instant and the formation frame heading the follower logged for that sample (M,). NaN outside the
     master's time span and where the frame is unknown."""
     ft = _as_times(follower_t_s, "follower_t_s")
     fp = _as_ned(follower_ned_m, ft.size, "follower_ned_m")
@@ -207,7 +180,13 @@ def frame_slot_error_m(
         raise ValueError(f"frame_heading_rad must have {ft.size} samples, got {psi.size}")
     mt = _as_times(master_t_s, "master_t_s")
     mp, _ = interpolate_pose(mt, master_ned_m, np.zeros(mt.size), ft)
-    e = fp - slot_position_ned_m(mp, psi, offset_body_m, offset_down_m)
+    return fp - slot_position_ned_m(mp, psi, offset_body_m, offset_down_m)
+
+
+def error_norm_m(error_ned_m: FloatArray, *, horizontal: bool = False) -> FloatArray:
+    """The length (M,) of each error vector (M, 3), e.g. :func:`slot_error_ned_m`'s: 3-D, or N/E only with
+    ``horizontal=True``. NaN where the vector is."""
+    e = error_ned_m
     return np.asarray(np.linalg.norm(e[:, :2] if horizontal else e, axis=1), dtype=np.float64)
 
 
@@ -312,8 +291,7 @@ def distance_m(
     bp = _as_ned(b_ned_m, bt.size, "b_ned_m")
     at = _as_times(a_t_s, "a_t_s")
     ap, _ = interpolate_pose(at, a_ned_m, np.zeros(at.size), bt)
-    d = bp - ap
-    return np.asarray(np.linalg.norm(d[:, :2] if horizontal else d, axis=1), dtype=np.float64)
+    return error_norm_m(bp - ap, horizontal=horizontal)
 
 
 def summarize_errors(err_m: ArrayLike) -> dict[str, float | int]:
@@ -436,10 +414,11 @@ def track_deg(vel_n_m_s: ArrayLike, vel_e_m_s: ArrayLike) -> FloatArray:
 __all__: Sequence[str] = (
     "belief_error_m",
     "distance_m",
+    "error_norm_m",
+    "frame_slot_error_ned_m",
     "interpolate_pose",
     "min_separation_m",
     "phase_mask",
-    "slot_error_m",
     "slot_error_ned_m",
     "slot_position_ned_m",
     "summarize_errors",

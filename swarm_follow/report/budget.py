@@ -3,7 +3,7 @@
 Per follower, over the master's mission phase, from the run folder's logs alone (any backend):
 
 * **total**: the follower against its true slot (the master's logged position and heading at the same
-  instant, :func:`swarm_follow.core.metrics.slot_error_m`), horizontal;
+  instant, :func:`swarm_follow.core.metrics.slot_error_ned_m`), horizontal;
 * **belief**: the master position the follower believed at its tick (``master_*_m``, predicted to the tick)
   against the master's own log at the same time, and again at the time shift that fits best (a clock or
   latency offset shows as a shift, an estimator error does not go away with one);
@@ -80,7 +80,7 @@ def follower_budget(
     fp = _cols(f, ("north_m", "east_m", "down_m"))
     body = _cols(f, ("offset_right_m", "offset_forward_m"))
     down = np.nan_to_num(_cols(f, ("offset_down_m",))[:, 0])
-    total = metrics.slot_error_m(mt, mp, mh, ft, fp, body, down, horizontal=True)
+    total = metrics.error_norm_m(metrics.slot_error_ned_m(mt, mp, mh, ft, fp, body, down), horizontal=True)
 
     believed = _cols(f, ("master_north_m", "master_east_m"))
     shifts = []

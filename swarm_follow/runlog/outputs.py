@@ -47,7 +47,7 @@ def thesis_table(master: pd.DataFrame, follower: pd.DataFrame, *, mission_only: 
     fp = ned_m(f)
     body = np.column_stack([float_column(f, "offset_right_m"), float_column(f, "offset_forward_m")])
     down = np.nan_to_num(float_column(f, "offset_down_m"), nan=0.0)
-    err = metrics.slot_error_m(mt, mp, mh, ft, fp, body, down)
+    err = metrics.error_norm_m(metrics.slot_error_ned_m(mt, mp, mh, ft, fp, body, down))
     dist = metrics.distance_m(mt, mp, ft, fp)
     _, m_heading = metrics.interpolate_pose(mt, mp, mh, ft)
 

@@ -139,8 +139,9 @@ def summarize_run(
     for name, w in windows.items():
         ft, fp = tracks[name]
         body, down = _follower_offsets(w, offsets, name)
-        e3 = metrics.slot_error_m(mt, mp, mh, ft, fp, body, down)
-        eh = metrics.slot_error_m(mt, mp, mh, ft, fp, body, down, horizontal=True)
+        error_ned = metrics.slot_error_ned_m(mt, mp, mh, ft, fp, body, down)
+        e3 = metrics.error_norm_m(error_ned)
+        eh = metrics.error_norm_m(error_ned, horizontal=True)
         s: dict[str, Any] = dict(metrics.summarize_errors(e3))
         sh = metrics.summarize_errors(eh)
         s["rms_error_h_m"] = sh["rms_error_m"]
@@ -154,9 +155,8 @@ def summarize_run(
         else:
             sb = metrics.summarize_errors([])
         if "frame_heading_rad" in w and w["frame_heading_rad"].notna().any():
-            ef = metrics.frame_slot_error_m(
-                mt, mp, ft, fp, w["frame_heading_rad"].to_numpy(dtype=float), body, down
-            )
+            psi = w["frame_heading_rad"].to_numpy(dtype=float)
+            ef = metrics.error_norm_m(metrics.frame_slot_error_ned_m(mt, mp, ft, fp, psi, body, down))
             sf = metrics.summarize_errors(ef)
             s["rms_error_frame_m"] = sf["rms_error_m"]
             s["p95_error_frame_m"] = sf["p95_error_m"]
@@ -216,7 +216,8 @@ def summarize_turns(run: Run) -> list[dict[str, float]]:
         ft, fp = w["t_s"].to_numpy(dtype=float), ned_m(w)
         body, down = _follower_offsets(w, None, name)
         psi = w["frame_heading_rad"].to_numpy(dtype=float)
-        errors[name] = (ft, metrics.frame_slot_error_m(mt, mp, ft, fp, psi, body, down, horizontal=True))
+        error_ned = metrics.frame_slot_error_ned_m(mt, mp, ft, fp, psi, body, down)
+        errors[name] = (ft, metrics.error_norm_m(error_ned, horizontal=True))
         tracks[name] = (ft, fp)
         if rate_log is None:
             rate_log = (ft, w["frame_heading_rate_rad_s"].to_numpy(dtype=float))

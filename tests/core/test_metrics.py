@@ -22,12 +22,17 @@ def straight_master(
     return t, ned, np.full(t.size, heading_rad)
 
 
+def slot_error_m(*args: object, horizontal: bool = False) -> np.ndarray:
+    """The slot distance as the summaries take it: the length of :func:`metrics.slot_error_ned_m`."""
+    return metrics.error_norm_m(metrics.slot_error_ned_m(*args), horizontal=horizontal)  # type: ignore[arg-type]
+
+
 def test_follower_exactly_on_slot_has_zero_error() -> None:
     mt, mp, mh = straight_master()
     # follower 50 m to the right of a master heading north = 50 m east; sampled at other times than the master
     ft = np.arange(0.05, 19.9, 0.13)
     fp = np.column_stack([5.0 * ft, np.full(ft.size, 50.0), np.full(ft.size, -20.0)])
-    err = metrics.slot_error_m(mt, mp, mh, ft, fp, (50.0, 0.0))
+    err = slot_error_m(mt, mp, mh, ft, fp, (50.0, 0.0))
     assert np.max(err) < 1e-9
 
 
@@ -36,13 +41,11 @@ def test_offset_by_three_metres_gives_three() -> None:
     ft = np.arange(0.0, 20.0, 0.25)
     # slot: 50 m behind (forward = -50) = 50 m west of the master; follower 3 m above the slot
     fp = np.column_stack([np.zeros(ft.size), 5.0 * ft - 50.0, np.full(ft.size, -23.0)])
-    err = metrics.slot_error_m(mt, mp, mh, ft, fp, (0.0, -50.0))
+    err = slot_error_m(mt, mp, mh, ft, fp, (0.0, -50.0))
     assert err == pytest.approx(np.full(ft.size, 3.0))
-    assert metrics.slot_error_m(mt, mp, mh, ft, fp, (0.0, -50.0), horizontal=True) == pytest.approx(
-        0.0, abs=1e-9
-    )
+    assert slot_error_m(mt, mp, mh, ft, fp, (0.0, -50.0), horizontal=True) == pytest.approx(0.0, abs=1e-9)
     # the same 3 m expressed as a down offset of the slot gives zero
-    assert np.max(metrics.slot_error_m(mt, mp, mh, ft, fp, (0.0, -50.0), -3.0)) < 1e-9
+    assert np.max(slot_error_m(mt, mp, mh, ft, fp, (0.0, -50.0), -3.0)) < 1e-9
     s = metrics.summarize_errors(err)
     assert s["rms_error_m"] == pytest.approx(3.0)
     assert s["p95_error_m"] == pytest.approx(3.0)
@@ -72,7 +75,7 @@ def test_heading_interpolation_across_the_wrap() -> None:
     _, h = metrics.interpolate_pose(mt, mp, mh, [1.0])
     assert abs(math.remainder(h[0] - math.pi, 2 * math.pi)) < 1e-12  # 180°, not 0° (the long way)
     # a follower in the slot 50 m ahead of the master at heading 180° (i.e. 50 m south) has zero error
-    err = metrics.slot_error_m(mt, mp, mh, [1.0], [[-50.0, 0.0, 0.0]], (0.0, 50.0))
+    err = slot_error_m(mt, mp, mh, [1.0], [[-50.0, 0.0, 0.0]], (0.0, 50.0))
     assert err[0] == pytest.approx(0.0, abs=1e-9)
     # interpolating naively (170 → -170 the long way through 0°) would have put the slot 50 m north
     naive = metrics.slot_position_ned_m(mp[:1], [0.0], (0.0, 50.0))
@@ -91,7 +94,7 @@ def test_rotating_master_slot_swings_around() -> None:
     fp = np.column_stack(
         [-right * np.sin(psi_f) + fwd * np.cos(psi_f), right * np.cos(psi_f), np.zeros(ft.size)]
     )
-    err = metrics.slot_error_m(mt, mp, mh, ft, fp, (right, fwd))
+    err = slot_error_m(mt, mp, mh, ft, fp, (right, fwd))
     assert np.max(err) < 1e-9
 
 
@@ -99,7 +102,7 @@ def test_samples_outside_the_master_log_are_nan_and_ignored() -> None:
     mt, mp, mh = straight_master(duration_s=10.0)
     ft = np.array([-1.0, 0.0, 5.0, 10.0, 11.0])
     fp = np.column_stack([5.0 * ft + 1.0, np.zeros(5), np.full(5, -20.0)])
-    err = metrics.slot_error_m(mt, mp, mh, ft, fp, (0.0, 0.0))
+    err = slot_error_m(mt, mp, mh, ft, fp, (0.0, 0.0))
     assert np.isnan(err[0]) and np.isnan(err[-1])
     assert err[1:4] == pytest.approx(1.0)
     assert metrics.summarize_errors(err)["n_samples"] == 3
@@ -119,9 +122,9 @@ def test_summary_statistics_hand_computed() -> None:
 def test_bad_shapes_raise() -> None:
     mt, mp, mh = straight_master()
     with pytest.raises(ValueError, match="follower_ned_m"):
-        metrics.slot_error_m(mt, mp, mh, [1.0, 2.0], [[0.0, 0.0, 0.0]], (0.0, 0.0))
+        slot_error_m(mt, mp, mh, [1.0, 2.0], [[0.0, 0.0, 0.0]], (0.0, 0.0))
     with pytest.raises(ValueError, match="offset_body_m"):
-        metrics.slot_error_m(mt, mp, mh, [1.0], [[0.0, 0.0, 0.0]], (0.0, 0.0, 1.0))
+        slot_error_m(mt, mp, mh, [1.0], [[0.0, 0.0, 0.0]], (0.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="non-decreasing"):
         metrics.interpolate_pose([1.0, 0.0], np.zeros((2, 3)), [0.0, 0.0], [0.5])
 

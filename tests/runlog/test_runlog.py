@@ -272,7 +272,7 @@ def _master_north_at_5_m_s(folder: RunFolder, t: np.ndarray) -> None:
 
 
 def test_summary_uses_the_metrics_module(tmp_path: Path) -> None:
-    """A follower lagging 10 m behind its slot: the summary equals metrics.slot_error_m on the same data."""
+    """A follower lagging 10 m behind its slot: the summary equals the metrics module's slot error on the same data."""
     folder = RunFolder(tmp_path)
     t = np.arange(0.0, 20.0, 0.1)
     _master_north_at_5_m_s(folder, t)
@@ -282,8 +282,9 @@ def test_summary_uses_the_metrics_module(tmp_path: Path) -> None:
     run = load_run(tmp_path)
     assert run.mission_interval_s() == pytest.approx((1.0, 19.9))  # empty phase cells are not "mission"
     s = summarize_run(run)["2"]
-    err = metrics.slot_error_m(t, np.column_stack([5 * t, 0 * t, -10 + 0 * t]), 0 * t, t,
-                               np.column_stack([5 * t - 10, 20 + 0 * t, -10 + 0 * t]), (20.0, 0.0))  # fmt: skip
+    err = metrics.error_norm_m(metrics.slot_error_ned_m(
+        t, np.column_stack([5 * t, 0 * t, -10 + 0 * t]), 0 * t, t,
+        np.column_stack([5 * t - 10, 20 + 0 * t, -10 + 0 * t]), (20.0, 0.0)))  # fmt: skip
     assert (
         s["rms_error_m"] == pytest.approx(metrics.summarize_errors(err)["rms_error_m"]) == pytest.approx(10.0)
     )
