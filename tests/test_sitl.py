@@ -23,6 +23,7 @@ from swarm_follow.sitl import (
     PROJECT_SITL_DIR,
     SitlConfigError,
     SitlNotFound,
+    SitlOptions,
     SitlSwarm,
     SitlSwarmConfig,
     find_copter_defaults,
@@ -110,17 +111,17 @@ def test_project_param_file_and_parser(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("layout", "heading_deg"), [("line", 0.0), ("line", 30.0), ("grid", 135.0)])
 def test_ground_homes_match_the_embedded_layout(layout: str, heading_deg: float) -> None:
-    sim = SimConfig(n_vehicles=5, home_heading_deg=heading_deg, layout=layout, spacing_m=5.0)
+    sim = SimConfig(n_vehicles=5, home=(39.4825, -0.3465, 10.0, heading_deg), layout=layout, spacing_m=5.0)
     from swarm_follow.core.geo import LocalFrame
 
-    frame = LocalFrame(sim.home_lat_deg, sim.home_lon_deg, sim.home_alt_m)
-    homes = ground_homes((sim.home_lat_deg, sim.home_lon_deg, sim.home_alt_m, heading_deg), 5, 5.0, layout)
+    frame = LocalFrame(*sim.home[:3])
+    homes = ground_homes(sim.home, 5, 5.0, layout)
     for (lat_deg, lon_deg, alt_m, hdg_deg), (north_m, east_m) in zip(
         homes, sim.ground_offsets_m(), strict=True
     ):
         got_n, got_e, _ = frame.to_ned(lat_deg, lon_deg, alt_m)
         assert math.hypot(got_n - north_m, got_e - east_m) < 0.01
-        assert hdg_deg == heading_deg and alt_m == sim.home_alt_m
+        assert hdg_deg == heading_deg and alt_m == sim.home[2]
 
 
 def test_instance_argv_ports_and_workdirs(no_sitl_env: Path, tmp_path: Path) -> None:
@@ -162,12 +163,13 @@ def test_bad_swarm_config(kwargs: dict[str, object], message: str, tmp_path: Pat
 
 def test_run_sitl_errors_are_one_line_exit_2(no_sitl_env: Path, tmp_path: Path) -> None:
     err = io.StringIO()
-    assert run_sitl(vehicles=2, workdir=tmp_path, stdout=io.StringIO(), stderr=err) == 2
+    assert run_sitl(SitlOptions(vehicles=2, workdir=tmp_path), stdout=io.StringIO(), stderr=err) == 2
     assert err.getvalue().count("\n") == 1 and "SITL binary not found" in err.getvalue()
     binary = _fake_binary(tmp_path / "arducopter")
     for kwargs in ({"home": "nowhere"}, {"vehicles": 0}, {"base_port": 70000}):
         err = io.StringIO()
-        code = run_sitl(workdir=tmp_path, sitl_binary=binary, stdout=io.StringIO(), stderr=err, **kwargs)  # type: ignore[arg-type]
+        options = SitlOptions(workdir=tmp_path, sitl_binary=binary, **kwargs)  # type: ignore[arg-type]
+        code = run_sitl(options, stdout=io.StringIO(), stderr=err)
         assert code == 2, kwargs
         assert err.getvalue().startswith("error: ") and err.getvalue().count("\n") == 1
 
@@ -231,8 +233,9 @@ def processes_in(folder: Path) -> list[int]:
 
 def _supervisor(workdir: Path, base_port: int, vehicles: int = 2) -> subprocess.Popen[str]:
     code = (
-        "import sys; from swarm_follow.sitl import run_sitl; "
-        f"sys.exit(run_sitl(vehicles={vehicles}, base_port={base_port}, speedup=5, workdir={str(workdir)!r}))"
+        "import sys; from swarm_follow.sitl import SitlOptions, run_sitl; "
+        f"sys.exit(run_sitl(SitlOptions(vehicles={vehicles}, base_port={base_port}, speedup=5, "
+        f"workdir={str(workdir)!r})))"
     )
     return subprocess.Popen(
         [sys.executable, "-c", code],
