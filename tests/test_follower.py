@@ -277,30 +277,34 @@ def test_a_second_vehicle_with_the_masters_sysid_locks_nobody_out_and_is_reporte
     assert _phases(result.followers["2"])[-4:] == ["following", "to_landing_slot", "landing", "landed"]
 
 
-def _corner_rates(master: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(heading_deg, logged heading rate, the heading's central difference) around the mission's corner."""
+def _corner_rates(master: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(heading_deg, Euler yaw_deg, logged heading rate, the heading's central difference) around the
+    mission's corner, the angles as changes from the mission's start."""
     m = master[master["phase"] == "mission"].drop_duplicates("time_boot_ms")
     t_s = m["time_boot_ms"].to_numpy(float) / 1000.0
     heading = np.unwrap(m["heading_rad"].to_numpy(float))
+    yaw = np.unwrap(m["euler_yaw_rad"].to_numpy(float))
     derivative = (heading[2:] - heading[:-2]) / (t_s[2:] - t_s[:-2])
     logged = m["heading_rate_rad_s"].to_numpy(float)[1:-1]
-    return np.degrees(heading - heading[0]), logged, derivative
+    return np.degrees(heading - heading[0]), np.degrees(yaw - yaw[0]), logged, derivative
 
 
-def test_master_publishes_the_heading_rate_not_yawspeed(short_mission: Path) -> None:
-    """The master's heading wobbles at the corner (the simulator's tilt–yaw disturbance, as on SITL) while
-    its tilt changes: what it logs and broadcasts as its heading rate is the heading's derivative (its
-    ATTITUDE.yawspeed differs by up to ~0.1 rad/s there); with the effects off the heading holds still."""
+def test_master_publishes_the_heading_it_holds_not_its_euler_yaw(short_mission: Path) -> None:
+    """At the corner the master's Euler yaw (ATTITUDE.yaw) swings as SITL's does, rolled and pitched at once,
+    while the heading its autopilot holds stays still: that heading, and its rate (not ATTITUDE.yawspeed,
+    up to ~0.1 rad/s off), is what it logs and broadcasts. With the exact readout (``IDEAL_ATTITUDE``) its
+    rate is exactly zero."""
     result = _fly(short_mission, sim_params={})  # the default: SITL's attitude effects on
-    heading_deg, logged, derivative = _corner_rates(result.master)
-    assert np.ptp(heading_deg) > 0.8  # it did wobble
-    assert np.max(np.abs(derivative)) > 0.03
-    assert np.max(np.abs(logged - derivative)) < 0.02  # yawspeed: 0.064 rad/s off here
+    heading_deg, yaw_deg, logged, derivative = _corner_rates(result.master)
+    assert np.ptp(yaw_deg) > 0.8  # the nose did swing
+    # (the rate from the simulator's body rates, themselves per-step differences of its angles: within 0.005)
+    assert np.ptp(heading_deg) < 0.01 and np.max(np.abs(logged)) < 0.005
+    assert np.max(np.abs(logged - derivative)) < 0.005
     believed = result.followers["2"]["master_heading_rate_rad_s"].to_numpy(float)
-    assert np.nanmax(np.abs(believed)) > 0.03  # the follower heard the rate (its estimator's view of it)
+    assert np.nanmax(np.abs(believed)) < 0.005  # so the slots do not swing with the nose
     ideal = _fly(short_mission, sim_params=dict(IDEAL_ATTITUDE))
-    heading_deg, logged, _ = _corner_rates(ideal.master)
-    assert np.ptp(heading_deg) == 0.0 and np.all(logged == 0.0)
+    heading_deg, yaw_deg, logged, _ = _corner_rates(ideal.master)
+    assert np.ptp(heading_deg) < 1e-6 and np.all(np.abs(logged) < 1e-9)  # yawspeed is ḣ itself there
 
 
 def test_simulator_parameters_are_checked() -> None:

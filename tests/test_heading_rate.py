@@ -3,7 +3,12 @@
 At a corner flown with a constant yaw command the copter is rolled (drag of the crosswise speed) while its
 pitch swings by ~30°, and its heading wobbles. ATTITUDE's ``yawspeed`` is the body rate r: it misses the
 heading's own rate by ~0.1 rad/s there (on SITL V4.7.0-dev: 0.11 rad/s), which at a 50 m lever arm is
-5 m/s of slot velocity. The Euler rate ψ̇ = (q sinφ + r cosφ)/cosθ must match the heading's derivative.
+5 m/s of slot velocity. The Euler rate ψ̇ = (q sinφ + r cosφ)/cosθ must match the Euler yaw's derivative.
+
+Most of that wobble is not a turn at all: ArduCopter holds a heading h and builds its attitude as a tilt
+after a turn h, so the Euler yaw of a copter rolled and pitched at once differs from h by about φθ/2. The
+heading it holds (:func:`swarm_follow.core.geo.thrust_vector_heading_rad`) barely moves on SITL, and its rate
+from the body rates matches its derivative.
 """
 
 from __future__ import annotations
@@ -32,6 +37,9 @@ def test_euler_rate_is_the_heading_derivative_and_yawspeed_is_not(path: Path) ->
     assert a.yawspeed_error_max_rad_s > 0.08
     assert a.euler_error_max_rad_s < 0.03
     assert a.euler_error_rms_rad_s < 0.005
+    # the heading held: a fifth of the Euler yaw's wobble on SITL (0.53° of 2.55°), none on the simulator
+    assert a.held_heading_range_deg < 0.6 and a.held_heading_range_deg < a.heading_range_deg / 4
+    assert a.held_rate_error_max_rad_s < 0.01
 
 
 def test_corner_rows_come_from_the_tlog_as_sent() -> None:

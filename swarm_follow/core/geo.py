@@ -60,6 +60,24 @@ swings at 0.7 rad/s has ψ̇ − r ≈ 0.12 rad/s. :func:`euler_yaw_rate_rad_s` 
 :func:`body_rates_rad_s` is the inverse relation (``euler_rate_to_ang_vel`` in the same file)::
 
     p = φ̇ − ψ̇ sinθ,   q = θ̇ cosφ + ψ̇ sinφ cosθ,   r = −θ̇ sinφ + ψ̇ cosφ cosθ
+
+The heading a copter holds
+--------------------------
+ArduCopter's attitude controller does not hold the Euler yaw ψ. Every flight mode that flies a thrust vector
+(GUIDED, AUTO, LOITER, RTL, FOLLOW, ...) gives it a *thrust vector and a heading* h
+(``AC_AttitudeControl::input_thrust_vector_heading``) and builds the attitude as the tilt that carries the
+vertical onto the thrust vector, after a turn h about the vertical (``attitude_from_thrust_vector``, same
+file)::
+
+    R = R_tilt(thrust vector) · R_z(h)
+
+so h is the twist about z of the attitude quaternion (w, x, y, z): ``h = 2·atan2(z, w)``. The Euler yaw
+differs from it by ≈ φθ/2 when the copter is rolled *and* pitched: a copter flying a zigzag corner at
+constant h, rolled 10° while its pitch swings −9° → +19° → +10°, has an Euler yaw of −0.8° → +1.6° → +0.8°
+(ArduCopter SITL V4.7.0-dev; its h stays within ±0.15°). :func:`thrust_vector_heading_rad` gives h and
+:func:`thrust_vector_heading_rate_rad_s` its rate from the body rates p, q, r::
+
+    ḣ = r + (q·(w x + y z) + p·(x z − w y)) / (w² + z²)
 """
 
 from __future__ import annotations
@@ -86,6 +104,8 @@ __all__ = [
     "euler_yaw_rate_rad_s",
     "geodetic_to_ecef",
     "offset_deg",
+    "thrust_vector_heading_rad",
+    "thrust_vector_heading_rate_rad_s",
     "track_rad",
     "wrap_2pi",
     "wrap_pi",
@@ -520,3 +540,52 @@ def body_rates_rad_s(
     q = pitch_rate_rad_s * cos_phi + yaw_rate_rad_s * sin_phi * cos_theta
     r = -pitch_rate_rad_s * sin_phi + yaw_rate_rad_s * cos_phi * cos_theta
     return p, q, r
+
+
+# --- the heading ArduCopter holds (thrust vector and heading) ------------------------------------------
+
+_ATTITUDE_ARGS = ("roll_rad", "pitch_rad", "yaw_rad")
+_ATTITUDE_RATE_ARGS = (*_ATTITUDE_ARGS, "body_p_rad_s", "body_q_rad_s", "body_r_rad_s")
+
+
+def _attitude_quaternion(
+    roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the ZYX Euler attitude (ArduPilot's ``Quaternion::from_euler``)."""
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def thrust_vector_heading_rad(roll_rad: float, pitch_rad: float, yaw_rad: float) -> float:
+    """The heading h (rad, clockwise from north, in [−π, π)) that ArduCopter's attitude controller holds, of
+    the attitude with ATTITUDE's roll, pitch and yaw: the twist about the vertical of ``R_tilt · R_z(h)``
+    ("The heading a copter holds" in the module docstring). Equals the yaw when the copter is level."""
+    _check_finite(_ATTITUDE_ARGS, (roll_rad, pitch_rad, yaw_rad))
+    w, _, _, z = _attitude_quaternion(roll_rad, pitch_rad, yaw_rad)
+    return wrap_pi(2.0 * math.atan2(z, w))
+
+
+def thrust_vector_heading_rate_rad_s(
+    roll_rad: float,
+    pitch_rad: float,
+    yaw_rad: float,
+    body_p_rad_s: float,
+    body_q_rad_s: float,
+    body_r_rad_s: float,
+) -> float:
+    """The rate ḣ (rad/s, clockwise) of :func:`thrust_vector_heading_rad` from ATTITUDE's angles and body
+    rates (rollspeed p, pitchspeed q, yawspeed r): zero for a copter whose attitude holds still, however
+    tilted, and r for a level one. The tilt stays below 90° in flight; ``w² + z²`` is floored there."""
+    _check_finite(
+        _ATTITUDE_RATE_ARGS, (roll_rad, pitch_rad, yaw_rad, body_p_rad_s, body_q_rad_s, body_r_rad_s)
+    )
+    w, x, y, z = _attitude_quaternion(roll_rad, pitch_rad, yaw_rad)
+    twist = max(w * w + z * z, 1e-6)
+    return body_r_rad_s + (body_q_rad_s * (w * x + y * z) + body_p_rad_s * (x * z - w * y)) / twist

@@ -12,7 +12,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from swarm_follow.core.geo import GeoError, euler_yaw_rate_rad_s, wrap_pi
+from swarm_follow.core.geo import GeoError, thrust_vector_heading_rate_rad_s, wrap_pi
 from swarm_follow.mavlink.link import MavlinkLink
 
 COPTER_MODES: dict[str, int] = {
@@ -277,18 +277,22 @@ class VehicleTelemetry:
     def heading_rate_rad_s(self) -> float:
         """The rate of the vehicle's heading (rad/s, clockwise seen from above).
 
-        From the latest ATTITUDE (if younger than :data:`ATTITUDE_MAX_AGE_S`): the Euler rate
-        ψ̇ = (q sinφ + r cosφ) / cosθ (:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s`). Its ``yawspeed`` is the
-        body-frame rate r, which differs from ψ̇ whenever the copter is tilted and its tilt changes (by up to
-        0.11 rad/s at a zigzag corner on SITL). Without attitude rates, the filtered derivative of
-        GLOBAL_POSITION_INT's heading (:class:`HeadingRateFilter`); 0 before either."""
+        The heading is the one ArduCopter's attitude controller holds
+        (:func:`swarm_follow.core.geo.thrust_vector_heading_rad`), and its rate comes from the latest ATTITUDE
+        (if younger than :data:`ATTITUDE_MAX_AGE_S`): its angles and body rates
+        (:func:`swarm_follow.core.geo.thrust_vector_heading_rate_rad_s`). ATTITUDE's ``yawspeed`` is the
+        body-frame rate r, and the Euler rate ψ̇ = (q sinφ + r cosφ)/cosθ the rate of the Euler yaw, which
+        swings at every corner while the held heading stays still (0.11 and 0.06 rad/s off it on SITL).
+        Without attitude rates, the filtered derivative of GLOBAL_POSITION_INT's heading
+        (:class:`HeadingRateFilter`); 0 before either."""
         got = self.link.last_received("ATTITUDE")
         if got is not None and self._now_s() - got.received_s <= ATTITUDE_MAX_AGE_S:
             att = got.msg
             try:
-                return euler_yaw_rate_rad_s(
-                    float(att.roll), float(att.pitch), float(att.pitchspeed), float(att.yawspeed)
-                )
+                return thrust_vector_heading_rate_rad_s(
+                    float(att.roll), float(att.pitch), float(att.yaw),
+                    float(att.rollspeed), float(att.pitchspeed), float(att.yawspeed),
+                )  # fmt: skip
             except GeoError:  # a non-finite sample: fall through to the heading's own derivative
                 pass
         rate = self._heading_filter.rate_rad_s

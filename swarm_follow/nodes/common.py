@@ -16,7 +16,7 @@ import numpy as np
 from swarm_follow.clock import Clock
 from swarm_follow.core import wire
 from swarm_follow.core.formation_frame import FormationFrame
-from swarm_follow.core.geo import LocalFrame
+from swarm_follow.core.geo import GeoError, LocalFrame, thrust_vector_heading_rad, wrap_pi
 from swarm_follow.freshness import NodeFreshness
 
 log = logging.getLogger("swarm_follow.node")
@@ -96,7 +96,10 @@ class OwnFix:
     pos_ned_m: np.ndarray
     vel_ned_m_s: np.ndarray
     heading_rad: float
+    """The heading the autopilot holds (:func:`~swarm_follow.core.geo.thrust_vector_heading_rad`), in [0, 2π)."""
     heading_rate_rad_s: float
+    euler_yaw_rad: float = math.nan
+    """ATTITUDE's Euler yaw ψ (NaN without ATTITUDE): off the held heading by ≈ φθ/2 when rolled and pitched."""
 
     def columns(self) -> dict[str, float]:
         """The own-state log columns both nodes write (``runlog``'s ``_OWN_STATE``)."""
@@ -132,11 +135,18 @@ def own_fix(vehicle: Any, frame: LocalFrame, clock: Clock) -> OwnFix | None:
     received_loop_s = getattr(pos, "received_s", None)
     time_s = clock.now_s() if received_loop_s is None else received_loop_s * clock.speedup
     attitude = vehicle.link.last("ATTITUDE")
+    heading_rad = pos.heading_rad if math.isfinite(pos.heading_rad) else 0.0
+    euler_yaw_rad = math.nan
     if attitude is not None:
-        heading_rad = float(attitude.yaw) % (2 * math.pi)
-    else:
-        heading_rad = pos.heading_rad if math.isfinite(pos.heading_rad) else 0.0
-    # the Euler rate ψ̇, not ATTITUDE.yawspeed (the body-frame rate r): see Vehicle.heading_rate_rad_s
+        euler_yaw_rad = wrap_pi(float(attitude.yaw))
+        # the heading ArduCopter holds, not ATTITUDE's Euler yaw (which swings by ≈ φθ/2 when the copter is
+        # rolled and pitched at once): see "The heading a copter holds" in swarm_follow.core.geo
+        with contextlib.suppress(GeoError):  # a non-finite sample: GLOBAL_POSITION_INT's heading instead
+            heading_rad = thrust_vector_heading_rad(
+                float(attitude.roll), float(attitude.pitch), float(attitude.yaw)
+            )
+    heading_rad %= 2 * math.pi
+    # that heading's rate, not ATTITUDE.yawspeed (the body-frame rate r): see Vehicle.heading_rate_rad_s
     heading_rate_rad_s = vehicle.heading_rate_rad_s
     return OwnFix(
         time_s=time_s,
@@ -148,6 +158,7 @@ def own_fix(vehicle: Any, frame: LocalFrame, clock: Clock) -> OwnFix | None:
         vel_ned_m_s=np.array([pos.vel_n_m_s, pos.vel_e_m_s, pos.vel_d_m_s]),
         heading_rad=heading_rad,
         heading_rate_rad_s=heading_rate_rad_s,
+        euler_yaw_rad=euler_yaw_rad,
     )
 
 

@@ -212,6 +212,7 @@ class MasterNode(NodeRuntime):
                     **fix.columns(),
                     heading_rad=fix.heading_rad,
                     heading_rate_rad_s=fix.heading_rate_rad_s,
+                    euler_yaw_rad=fix.euler_yaw_rad,
                     acc_n_m_s2=acc[0] if acc is not None else math.nan,
                     acc_e_m_s2=acc[1] if acc is not None else math.nan,
                     acc_d_m_s2=acc[2] if acc is not None else math.nan,

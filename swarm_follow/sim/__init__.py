@@ -3,7 +3,7 @@
 
 * :mod:`swarm_follow.sim.copter`: :class:`SimCopter`, a pure model of one copter, composed of its parts as
   ArduCopter's code is: :mod:`~swarm_follow.sim.state`, :mod:`~swarm_follow.sim.params`,
-  :mod:`~swarm_follow.sim.airframe` (with :mod:`~swarm_follow.sim.tilt_yaw`), :mod:`~swarm_follow.sim.poscontrol`,
+  :mod:`~swarm_follow.sim.airframe`, :mod:`~swarm_follow.sim.poscontrol`,
   :mod:`~swarm_follow.sim.guided`, :mod:`~swarm_follow.sim.mode_targets` (LAND, RTL, FOLLOW),
   :mod:`~swarm_follow.sim.mission` (AUTO, with :mod:`~swarm_follow.sim.mission_items`), :mod:`~swarm_follow.sim.modes`;
   :mod:`~swarm_follow.sim.follow` is AP_Follow and :mod:`~swarm_follow.sim.scurve` AC_WPNav's S-curve;

@@ -18,6 +18,26 @@ DRAG_QUADRATIC_PER_M = 0.0321
 _THRUST_LAG_Z_S = 0.05
 
 
+def attitude_from_thrust_vector(
+    acc_n_m_s2: float, acc_e_m_s2: float, g_eff_m_s2: float, heading_rad: float
+) -> tuple[float, float, float]:
+    """ZYX Euler (roll, pitch, yaw) of the attitude ArduCopter builds from a thrust vector and a heading h:
+    the tilt that carries the vertical onto the thrust, after a turn h about the vertical
+    (``AC_AttitudeControl::attitude_from_thrust_vector``; "The heading a copter holds" in
+    :mod:`swarm_follow.core.geo`). The thrust accelerates the copter by (``acc_n``, ``acc_e``) horizontally
+    and holds ``g_eff`` = g − acc_down against gravity; its body z axis then points along
+    (−acc_n, −acc_e, g_eff). The yaw equals h only when the copter is level or tilted about one axis."""
+    norm = math.sqrt(acc_n_m_s2 * acc_n_m_s2 + acc_e_m_s2 * acc_e_m_s2 + g_eff_m_s2 * g_eff_m_s2)
+    bx, by, bz = -acc_n_m_s2 / norm, -acc_e_m_s2 / norm, g_eff_m_s2 / norm
+    # Rodrigues' rotation of e3 onto b, without its 0/0 when level: (1 − cos α)/sin²α = 1/(1 + cos α)
+    k = 1.0 / (1.0 + bz)
+    t00, t01, t11 = 1.0 - bx * bx * k, -bx * by * k, 1.0 - by * by * k
+    ch, sh = math.cos(heading_rad), math.sin(heading_rad)
+    r00, r10 = t00 * ch + t01 * sh, t01 * ch + t11 * sh
+    r20, r21 = -bx * ch - by * sh, bx * sh - by * ch
+    return math.atan2(r21, bz), -math.asin(max(-1.0, min(1.0, r20))), math.atan2(r10, r00)
+
+
 class Airframe(CopterState):
     """The copter's physics and sensors, below its position controller."""
 
@@ -49,15 +69,6 @@ class Airframe(CopterState):
         acc = acc_thrust[2] - k_quad * rel_speed * rel_d
         pos[2] += vel[2] * dt_s + 0.5 * acc * dt_s * dt_s
         vel[2] += acc * dt_s
-        # attitude that produces the horizontal thrust acceleration
-        yaw_rad = self.yaw_rad
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        a_fwd = c * acc_thrust[0] + s * acc_thrust[1]
-        a_right = -s * acc_thrust[0] + c * acc_thrust[1]
-        g_eff = max(GRAVITY_M_S2 - acc_thrust[2], 1.0)
-        pitch_rad = -math.atan2(a_fwd, g_eff)
-        self.pitch_rad = pitch_rad
-        self.roll_rad = math.atan2(a_right * math.cos(pitch_rad), g_eff)
 
     def _update_yaw(self, dt_s: float) -> None:
         y = self._yaw
@@ -82,27 +93,34 @@ class Airframe(CopterState):
         tau = max(params["ATC_INPUT_TC"], 0.01)
         delta = wrap_pi(self._yaw_cmd_rad - self._yaw_target_rad) * min(1.0, dt_s / tau)
         self._yaw_target_rad = wrap_pi(self._yaw_target_rad + delta)
-        # the tilt's rates, and the heading's departure from its target that they cause (tilt_yaw)
-        roll, pitch = self.roll_rad, self.pitch_rad
+        # the attitude that tilts the thrust onto the horizontal thrust acceleration, at the heading held
+        heading_rad = self._yaw_target_rad
+        acc_thrust = self.acc_thrust
+        g_eff = max(GRAVITY_M_S2 - acc_thrust[2], 1.0)
+        if int(params["SIM_YAW_TILT"]):
+            roll, pitch, yaw = attitude_from_thrust_vector(acc_thrust[0], acc_thrust[1], g_eff, heading_rad)
+        else:
+            c, s = math.cos(heading_rad), math.sin(heading_rad)
+            a_fwd = c * acc_thrust[0] + s * acc_thrust[1]
+            a_right = -s * acc_thrust[0] + c * acc_thrust[1]
+            pitch = -math.atan2(a_fwd, g_eff)
+            roll = math.atan2(a_right * math.cos(pitch), g_eff)
+            yaw = heading_rad
         roll_rate = (roll - self._last_tilt_rad[0]) / dt_s
         pitch_rate = (pitch - self._last_tilt_rad[1]) / dt_s
         self._last_tilt_rad = (roll, pitch)
-        error_rate = 0.0
-        if int(params["SIM_YAW_TILT"]):
-            error_rate = self._tilt_yaw.step(dt_s, roll, pitch, pitch_rate)
-        else:
-            self._tilt_yaw.reset()
-        self.yaw_rad = wrap_pi(self._yaw_target_rad + self._tilt_yaw.error_rad)
-        self.yaw_rate_rad_s = delta / dt_s + error_rate
+        self.yaw_rate_rad_s = wrap_pi(yaw - self.yaw_rad) / dt_s
+        self.heading_rate_rad_s = delta / dt_s
+        self.roll_rad, self.pitch_rad, self.yaw_rad = roll, pitch, yaw
         self.body_rates_rad_s = body_rates_rad_s(roll, pitch, roll_rate, pitch_rate, self.yaw_rate_rad_s)
 
     def attitude_rates_rad_s(self) -> tuple[float, float, float]:
-        """ATTITUDE's (rollspeed, pitchspeed, yawspeed): the body rates (p, q, r), or (0, 0, ψ̇) with
-        ``SIM_BODY_RATES 0`` (the simulator's old idealisation, which a heading-rate reader cannot tell
-        from ψ̇)."""
+        """ATTITUDE's (rollspeed, pitchspeed, yawspeed): the body rates (p, q, r), or (0, 0, ḣ) with
+        ``SIM_BODY_RATES 0``: an idealisation in which yawspeed is exactly the rate of the heading held, so a
+        reader of that heading gets its rate without the per-step differences behind the body rates."""
         if int(self.params["SIM_BODY_RATES"]):
             return self.body_rates_rad_s
-        return (0.0, 0.0, self.yaw_rate_rad_s)
+        return (0.0, 0.0, self.heading_rate_rad_s)
 
     def _step_disarmed(self, dt_s: float) -> None:
         if self.pos[2] < 0.0 or self.vel[2] != 0.0:  # falling after a disarm in the air
@@ -119,10 +137,9 @@ class Airframe(CopterState):
         self.acc_thrust = [0.0, 0.0, 0.0]
         self.roll_rad = self.pitch_rad = 0.0
         self._last_tilt_rad = (0.0, 0.0)
-        self.yaw_rate_rad_s = 0.0
+        self.yaw_rate_rad_s = self.heading_rate_rad_s = 0.0
         self.body_rates_rad_s = (0.0, 0.0, 0.0)
         self._yaw_target_rad = self.yaw_rad
-        self._tilt_yaw.reset()
         self._update_battery(dt_s, flying=False)
 
     def _update_noise(self, dt_s: float) -> None:

@@ -41,7 +41,6 @@ from swarm_follow.sim.state import (
     StatusText,
     Truth,
 )
-from swarm_follow.sim.tilt_yaw import TiltYawDisturbance
 
 _LAND_DETECT_S = 2.4
 """Touchdown → landed (LAND disarms then): ArduCopter's land detector needs 1 s (LAND_DETECTOR_TRIGGER_SEC)
@@ -279,7 +278,6 @@ __all__: list[Any] = [
     "ParamType",
     "SimCopter",
     "StatusText",
-    "TiltYawDisturbance",
     "Truth",
     "sqrt_controller",
     "wrap_pi",

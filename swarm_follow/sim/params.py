@@ -84,6 +84,7 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "WP_YAW_BEHAVIOR": (2, ParamType.INT8),
 }
 PARAM_ALIASES = {"SYSID_THISMAV": "MAV_SYSID", "SYSID_MYGCS": "MAV_GCS_SYSID"}
-IDEAL_ATTITUDE: dict[str, float] = {"SIM_BODY_RATES": 0.0, "SIM_YAW_TILT": 0.0}
-"""Simulator parameters that turn off the attitude effects SITL shows (body rates in ATTITUDE, the heading's
-wobble when the tilt changes): for flights that test something else against bounds set without them."""
+IDEAL_ATTITUDE: dict[str, float] = {"SIM_BODY_RATES": 0.0}
+"""Simulator parameters for an exact attitude readout: yawspeed is the rate of the heading held, not a body
+rate made of per-step differences (the heading itself is then held exactly, as with the defaults): for
+flights that test something else against bounds set without SITL's noise of rates."""

@@ -14,7 +14,6 @@ from swarm_follow.core.geo import LocalFrame
 from swarm_follow.sim import follow as ap_follow
 from swarm_follow.sim.mission_items import MissionItem
 from swarm_follow.sim.scurve import StraightSCurve, WaypointLeg
-from swarm_follow.sim.tilt_yaw import TiltYawDisturbance
 
 ModeTargets = tuple[
     tuple[float, float, float] | None,
@@ -148,13 +147,14 @@ class CopterState:
         self.acc_thrust = [0.0, 0.0, 0.0]  # acceleration from thrust tilt (excl. gravity, drag)
         self.yaw_rad = math.radians(self.heading_deg)
         self.yaw_rate_rad_s = 0.0
-        """The heading's rate ψ̇ (rad/s, clockwise)."""
+        """The Euler yaw's rate ψ̇ (rad/s, clockwise)."""
+        self.heading_rate_rad_s = 0.0
+        """The rate ḣ of the heading held (rad/s, clockwise)."""
         self.roll_rad = 0.0
         self.pitch_rad = 0.0
         self.body_rates_rad_s = (0.0, 0.0, 0.0)
         """Body-frame angular rates (p, q, r), as ATTITUDE's rollspeed, pitchspeed, yawspeed."""
-        self._yaw_target_rad = self.yaw_rad  # the attitude target's heading (ATC_INPUT_TC lag)
-        self._tilt_yaw = TiltYawDisturbance()  # the heading's departure from it after tilt changes
+        self._yaw_target_rad = self.yaw_rad  # the heading held (ATC_INPUT_TC lag); yaw_rad is its Euler yaw
         self._last_tilt_rad = (0.0, 0.0)
         self.armed = False
         self.landed = True

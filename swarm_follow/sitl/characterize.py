@@ -14,7 +14,9 @@ when it has stopped (speed below ``stop_speed_m_s``).
 :func:`corner_flight` flies the zigzag mission's corner (6 m/s on track 45°, a 1 s blend to track 135°)
 with a constant yaw command and records every ATTITUDE; :func:`analyse_corner` measures the heading's
 wobble and compares ATTITUDE's ``yawspeed`` (the body rate r) and the Euler rate ψ̇ from
-:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s` with the heading's own central difference. ``--corner``
+:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s` with the heading's own central difference, and how much
+of the wobble is left in the heading the autopilot holds (:func:`swarm_follow.core.geo.thrust_vector_heading_rad`:
+on SITL, none of it). ``--corner``
 runs it; ``--tlog PATH`` also keeps the corner's ATTITUDE and GLOBAL_POSITION_INT packets as a ``.tlog``
 (a few tens of kB: the fixture of ``tests/test_heading_rate.py``).
 
@@ -38,7 +40,11 @@ from typing import Any
 
 import numpy as np
 
-from swarm_follow.core.geo import euler_yaw_rate_rad_s
+from swarm_follow.core.geo import (
+    euler_yaw_rate_rad_s,
+    thrust_vector_heading_rad,
+    thrust_vector_heading_rate_rad_s,
+)
 from swarm_follow.design import VelocityModel, fit_velocity_response
 
 EARTH_RADIUS_M = 6378137.0
@@ -204,6 +210,12 @@ class CornerAnalysis:
     euler_error_max_rad_s: float
     """Largest |ψ̇_Euler − ψ̇| (:func:`swarm_follow.core.geo.euler_yaw_rate_rad_s`)."""
     euler_error_rms_rad_s: float
+    held_heading_range_deg: float
+    """Peak-to-peak of the heading the autopilot holds (:func:`swarm_follow.core.geo.thrust_vector_heading_rad`)
+    over the same samples: what is left of the wobble once the tilt's geometry is taken out."""
+    held_rate_error_max_rad_s: float
+    """Largest |ḣ from the body rates − the held heading's central difference|
+    (:func:`swarm_follow.core.geo.thrust_vector_heading_rate_rad_s`)."""
     samples: int
 
 
@@ -220,6 +232,11 @@ def analyse_corner(rows: np.ndarray) -> CornerAnalysis:
     mid = slice(1, -1)
     euler = euler_yaw_rate_rad_s(roll[mid], pitch[mid], q[mid], r[mid])
     euler_error = np.abs(euler - derivative)
+    held = np.unwrap([thrust_vector_heading_rad(*a) for a in zip(roll, pitch, yaw, strict=True)])
+    held_derivative = (held[2:] - held[:-2]) / (t_s[2:] - t_s[:-2])
+    held_rate = np.array(
+        [thrust_vector_heading_rate_rad_s(*a) for a in zip(roll, pitch, yaw, _p, q, r, strict=True)]
+    )
     return CornerAnalysis(
         roll_max_deg=float(np.degrees(np.max(np.abs(roll)))),
         pitch_range_deg=float(np.degrees(np.ptp(pitch))),
@@ -228,6 +245,8 @@ def analyse_corner(rows: np.ndarray) -> CornerAnalysis:
         yawspeed_error_max_rad_s=float(np.max(np.abs(r[mid] - derivative))),
         euler_error_max_rad_s=float(np.max(euler_error)),
         euler_error_rms_rad_s=float(np.sqrt(np.mean(euler_error**2))),
+        held_heading_range_deg=float(np.degrees(np.ptp(held))),
+        held_rate_error_max_rad_s=float(np.max(np.abs(held_rate[mid] - held_derivative))),
         samples=len(rows),
     )
 
@@ -482,7 +501,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{backend}: corner (roll up to {c.roll_max_deg:.1f} deg, pitch over {c.pitch_range_deg:.1f} deg): "
             f"heading wobble {c.heading_range_deg:.2f} deg peak to peak, up to {c.heading_rate_peak_rad_s:.3f} "
             f"rad/s; |yawspeed - heading rate| up to {c.yawspeed_error_max_rad_s:.3f} rad/s, Euler rate "
-            f"within {c.euler_error_max_rad_s:.3f} (RMS {c.euler_error_rms_rad_s:.4f}) rad/s; {c.samples} samples"
+            f"within {c.euler_error_max_rad_s:.3f} (RMS {c.euler_error_rms_rad_s:.4f}) rad/s; the heading held "
+            f"{c.held_heading_range_deg:.2f} deg peak to peak, its rate within {c.held_rate_error_max_rad_s:.3f} "
+            f"rad/s; {c.samples} samples"
         )
     return 0
 

@@ -25,6 +25,8 @@ from swarm_follow.core.geo import (
     euler_yaw_rate_rad_s,
     geodetic_to_ecef,
     offset_deg,
+    thrust_vector_heading_rad,
+    thrust_vector_heading_rate_rad_s,
     track_rad,
     wrap_2pi,
     wrap_pi,
@@ -411,3 +413,71 @@ def test_euler_yaw_rate_vectorised_and_guarded_at_gimbal_lock() -> None:
         euler_yaw_rate_rad_s(0.0, float("nan"), 0.0, 0.1)
     with pytest.raises(GeoError):
         body_rates_rad_s(0.0, 0.0, 0.0, float("inf"), 0.1)
+
+
+# --- the heading a copter holds ---------------------------------------------------------------------------
+
+
+def _euler_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))  # fmt: skip
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * k @ k
+
+
+def _euler_of(r: np.ndarray) -> tuple[float, float, float]:
+    return math.atan2(r[2, 1], r[2, 2]), -math.asin(r[2, 0]), math.atan2(r[1, 0], r[0, 0])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(-3.14, 3.14),
+    st.tuples(*(st.floats(-1.0, 1.0),) * 3),
+)  # fmt: skip
+def test_thrust_vector_heading_is_the_turn_after_which_the_tilt_carries_the_vertical_onto_the_body_z(
+    roll: float, pitch: float, yaw: float, rates: tuple[float, float, float]
+) -> None:
+    """R = R_tilt · R_z(h), R_tilt the shortest rotation of the vertical onto the body's z axis (ArduPilot's
+    attitude_from_thrust_vector); and ḣ from the body rates is the derivative of h along the motion."""
+    r = _euler_matrix(roll, pitch, yaw)
+    b3 = r[:, 2]
+    cross = np.cross([0.0, 0.0, 1.0], b3)
+    tilt = np.eye(3)
+    if np.linalg.norm(cross) > 1e-12:
+        tilt = _axis_angle(cross / np.linalg.norm(cross), math.atan2(np.linalg.norm(cross), b3[2]))
+    twist = tilt.T @ r
+    assert twist[2, 2] == pytest.approx(1.0, abs=1e-9)  # what is left is a turn about the vertical
+    h = thrust_vector_heading_rad(roll, pitch, yaw)
+    assert angle_diff_rad(h, math.atan2(twist[1, 0], twist[0, 0])) == pytest.approx(0.0, abs=1e-9)
+    omega = np.array(rates)
+    dt = 1e-6
+    norm = float(np.linalg.norm(omega))
+    r2 = r @ _axis_angle(omega / norm, norm * dt) if norm > 0 else r
+    h2 = thrust_vector_heading_rad(*_euler_of(r2))
+    rate = thrust_vector_heading_rate_rad_s(roll, pitch, yaw, *rates)
+    assert angle_diff_rad(h2, h) / dt == pytest.approx(rate, abs=1e-4)
+
+
+def test_thrust_vector_heading_is_the_yaw_when_level_or_tilted_about_one_axis_and_not_otherwise() -> None:
+    assert thrust_vector_heading_rad(0.0, 0.0, 1.2) == pytest.approx(1.2)
+    assert thrust_vector_heading_rad(0.3, 0.0, -2.0) == pytest.approx(-2.0)
+    assert thrust_vector_heading_rad(0.0, -0.3, 0.5) == pytest.approx(0.5)
+    assert thrust_vector_heading_rad(0.0, 0.0, math.pi) == -math.pi  # the project's one convention
+    # rolled 10°, pitched −9.4° (SITL's zigzag leg): the Euler yaw reads −0.82° at a held heading of 0
+    roll, pitch = math.radians(10.0), math.radians(-9.4)
+    yaw = roll * pitch / 2.0
+    assert math.degrees(thrust_vector_heading_rad(roll, pitch, yaw)) == pytest.approx(0.0, abs=0.01)
+    # a level copter's heading rate is yawspeed; a tilted one holding still turns at none
+    assert thrust_vector_heading_rate_rad_s(0.0, 0.0, 0.4, 0.2, -0.1, 0.05) == pytest.approx(0.05)
+    assert thrust_vector_heading_rate_rad_s(0.2, -0.3, 1.0, 0.0, 0.0, 0.0) == 0.0
+    with pytest.raises(GeoError, match="pitch_rad"):
+        thrust_vector_heading_rad(0.0, math.nan, 0.0)
+    with pytest.raises(GeoError, match="body_q_rad_s"):
+        thrust_vector_heading_rate_rad_s(0.0, 0.0, 0.0, 0.0, math.inf, 0.0)

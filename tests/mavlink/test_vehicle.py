@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from swarm_follow.core.geo import thrust_vector_heading_rad, thrust_vector_heading_rate_rad_s
 from swarm_follow.mavlink.connection import ByteStream
 from swarm_follow.mavlink.vehicle import (
     ATTITUDE_MAX_AGE_S,
@@ -365,9 +366,10 @@ async def test_position_is_none_while_the_vehicle_reports_lat_lon_zero() -> None
         await received.aclose()
 
 
-def test_heading_rate_is_the_euler_rate_not_yawspeed_at_a_tilted_corner() -> None:
+def test_heading_rate_is_the_held_headings_not_yawspeed_at_a_tilted_corner() -> None:
     """At a zigzag corner (rolled ~10°, pitch swinging by 30°, constant yaw command) ATTITUDE.yawspeed is
-    the body rate r; the heading rate the vehicle reports must be the heading's own derivative."""
+    the body rate r, and the Euler yaw swings by φθ/2; the heading rate the vehicle reports must be the
+    derivative of the heading the autopilot holds (:func:`thrust_vector_heading_rad`), which stays still."""
 
     async def body(vehicle: Vehicle, world: SimWorld) -> None:
         await airborne(vehicle, 10.0)
@@ -375,9 +377,12 @@ def test_heading_rate_is_the_euler_rate_not_yawspeed_at_a_tilted_corner() -> Non
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE, 20_000
         )
         samples: list[tuple[float, float, float, float]] = []
+        euler_yaw: list[float] = []
 
         def on_attitude(msg: Any) -> None:
-            samples.append((msg.time_boot_ms / 1000.0, msg.yaw, msg.yawspeed, vehicle.heading_rate_rad_s))
+            held = thrust_vector_heading_rad(msg.roll, msg.pitch, msg.yaw)
+            samples.append((msg.time_boot_ms / 1000.0, held, msg.yawspeed, vehicle.heading_rate_rad_s))
+            euler_yaw.append(msg.yaw)
 
         vehicle.link.on("ATTITUDE", on_attitude)
         speed = 6.0 / math.sqrt(2.0)
@@ -394,9 +399,10 @@ def test_heading_rate_is_the_euler_rate_not_yawspeed_at_a_tilted_corner() -> Non
             euler_err.append(abs(rate1 - derivative))
             yawspeed_err.append(abs(r1 - derivative))
         assert len(euler_err) > 200
-        assert max(yawspeed_err) > 0.06  # the body rate r is off by as much as SITL's
-        assert math.sqrt(sum(e * e for e in euler_err) / len(euler_err)) < 0.005
-        assert max(euler_err) < 0.02  # (a central difference over 40 ms of a heading wobbling at ~1 Hz)
+        assert max(euler_yaw) - min(euler_yaw) > math.radians(1.5)  # the nose swung
+        assert max(yawspeed_err) > 0.05  # the body rate r is off by ~0.06 rad/s
+        assert math.sqrt(sum(e * e for e in euler_err) / len(euler_err)) < 0.002
+        assert max(euler_err) < 0.005
 
     fly(body)
 
@@ -428,8 +434,9 @@ def test_heading_rate_without_attitude_is_the_filtered_heading_derivative() -> N
             # a (rolled, pitching) ATTITUDE takes over, and is dropped again once stale
             send(mavlink.MAVLink_attitude_message(4000, 0.2, 0.1, 0.5, 0.0, 0.4, -0.05))
             await asyncio.sleep(0.05)
-            expected = (0.4 * math.sin(0.2) - 0.05 * math.cos(0.2)) / math.cos(0.1)
+            expected = thrust_vector_heading_rate_rad_s(0.2, 0.1, 0.5, 0.0, 0.4, -0.05)
             assert vehicle.heading_rate_rad_s == pytest.approx(expected)
+            assert abs(expected - -0.05) > 0.01  # not yawspeed
             await asyncio.sleep(ATTITUDE_MAX_AGE_S + 0.1)
             assert vehicle.heading_rate_rad_s == pytest.approx(math.radians(10.0), rel=0.01)
 

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from swarm_follow import missions
-from swarm_follow.core.geo import euler_yaw_rate_rad_s
+from swarm_follow.core.geo import euler_yaw_rate_rad_s, thrust_vector_heading_rad
+from swarm_follow.sim.airframe import attitude_from_thrust_vector
 from swarm_follow.sim.copter import (
     CopterError,
     CopterMode,
     MissionItem,
     SimCopter,
     StatusText,
-    TiltYawDisturbance,
 )
 from swarm_follow.sitl.characterize import attitude_rows_from_tlog
 
@@ -169,7 +169,7 @@ def test_attitude_rates_are_body_rates_and_yawspeed_is_not_the_heading_rate() ->
     assert max(r_err) > 0.08  # yawspeed (r) is not: SITL's corner showed up to 0.11 rad/s
     c = flying(param_overrides={"SIM_BODY_RATES": 0})
     fly_zigzag_corner(c)
-    assert c.attitude_rates_rad_s() == (0.0, 0.0, c.yaw_rate_rad_s)
+    assert c.attitude_rates_rad_s() == (0.0, 0.0, c.heading_rate_rad_s)
 
 
 SITL_CORNER = Path(__file__).parents[1] / "fixtures" / "corner_sitl.tlog"
@@ -184,28 +184,42 @@ def _sitl_corner() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return t_s, rows[:, 1], rows[:, 2], heading - heading[0]
 
 
-def test_tilt_yaw_model_fed_sitls_tilt_follows_sitls_heading() -> None:
-    t_s, roll, pitch, heading = _sitl_corner()
-    dt_s = 0.01
-    grid = np.arange(0.0, t_s[-1], dt_s)
-    roll_g, pitch_g = np.interp(grid, t_s, roll), np.interp(grid, t_s, pitch)
-    pitch_rate = np.gradient(pitch_g, grid)
-    model = TiltYawDisturbance()
-    predicted = []
-    for phi, theta, theta_rate in zip(roll_g, pitch_g, pitch_rate, strict=True):
-        model.step(dt_s, float(phi), float(theta), float(theta_rate))
-        predicted.append(model.error_rad)
-    sitl = np.interp(grid, t_s, heading)
-    assert np.degrees(np.ptp(sitl)) > 2.0  # SITL's heading did move, by 2.5°
-    assert np.degrees(np.sqrt(np.mean((np.array(predicted) - sitl) ** 2))) < 0.1
+def test_attitude_from_thrust_vector_holds_the_heading_and_tilts_the_thrust_onto_the_acceleration() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        acc_n, acc_e = rng.uniform(-6.0, 6.0, size=2)
+        g_eff = float(rng.uniform(6.0, 13.0))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        roll, pitch, yaw = attitude_from_thrust_vector(float(acc_n), float(acc_e), g_eff, heading)
+        assert thrust_vector_heading_rad(roll, pitch, yaw) == pytest.approx(heading, abs=1e-12)
+        # the body's z axis (ZYX Euler: third column of R) points along (−acc_n, −acc_e, g_eff)
+        b = np.array(
+            [
+                math.cos(yaw) * math.sin(pitch) * math.cos(roll) + math.sin(yaw) * math.sin(roll),
+                math.sin(yaw) * math.sin(pitch) * math.cos(roll) - math.cos(yaw) * math.sin(roll),
+                math.cos(pitch) * math.cos(roll),
+            ]
+        )
+        want = np.array([-acc_n, -acc_e, g_eff])
+        assert b == pytest.approx(want / np.linalg.norm(want), abs=1e-12)
+    assert attitude_from_thrust_vector(0.0, 0.0, 9.8, 0.3) == pytest.approx((0.0, 0.0, 0.3))
+    # rolled and pitched at once, the Euler yaw leaves the heading by about roll·pitch/2
+    roll, pitch, yaw = attitude_from_thrust_vector(-1.7, 1.7, 9.8, 0.0)
+    assert yaw == pytest.approx(roll * pitch / 2.0, rel=0.05)
 
 
 def test_heading_wobbles_at_a_corner_as_on_sitl_unless_switched_off() -> None:
-    """The whole simulated corner (its own tilt, from its own dynamics) against SITL's recording."""
+    """The whole simulated corner (its own tilt, from its own dynamics) against SITL's recording: the Euler
+    yaw (ATTITUDE.yaw) swings as SITL's does while the heading held stays on its target, as SITL's does
+    (within 0.15°, ``tests/test_heading_rate.py``)."""
     t_sitl, _roll, _pitch, heading_sitl = _sitl_corner()
     rows = fly_zigzag_corner(flying())
     t_s = np.array([r[0] for r in rows]) - 15.0 + 1.0  # SITL's recording starts 1 s before the blend
-    heading = np.unwrap([r[3] for r in rows])
+    held = [thrust_vector_heading_rad(r[1], r[2], r[3]) for r in rows]
+    assert max(abs(h) for h in held) < 1e-9
+    euler_yaw = np.unwrap([r[3] for r in rows])
+    assert np.degrees(euler_yaw[0]) == pytest.approx(-0.8, abs=0.3)  # rolled +10°, pitched −10°: SITL −0.8°
+    heading = euler_yaw - euler_yaw[0]  # its change, as SITL's
     rate = np.array([r[4] for r in rows])
     rate_sitl = np.gradient(heading_sitl, t_sitl)
     assert np.degrees(heading.max()) == pytest.approx(np.degrees(heading_sitl.max()), rel=0.2)  # 2.5°
