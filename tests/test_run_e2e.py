@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import signal
@@ -12,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from tests.helpers import free_base_port, free_udp_port, processes_mentioning, write_velocity_mission
 
@@ -175,3 +177,26 @@ def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> N
     assert len(after) > 10 and after["alt_rel_m"].min() > 10.0  # its copter hovered on, airborne
     assert alive["separation_truth_from_t_s"] is None  # a live follower's own log covers the phase
     assert alive["separation_end_t_s"] > alive["mission_end_s"] - 0.5
+
+
+def test_node_processes_run_the_runners_package_not_a_swarm_follow_folder_in_the_working_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run started from a directory holding another checkout must not start its nodes from that checkout
+    (``python -m`` puts the working directory first on sys.path; the runner passes ``-P``)."""
+    from swarm_follow.runner import RealtimeRun, RunSettings
+
+    decoy = tmp_path / "checkout"
+    (decoy / "swarm_follow").mkdir(parents=True)
+    (decoy / "swarm_follow" / "__init__.py").write_text("")
+    (decoy / "swarm_follow" / "__main__.py").write_text("import sys\nprint('decoy')\nsys.exit(99)\n")
+    monkeypatch.chdir(decoy)
+    run = RealtimeRun(RunSettings(log_root=tmp_path / "runs"))
+
+    async def spawn_help() -> tuple[int, bytes]:
+        child = await run._spawn("probe", ["--help"], stdout_pipe=True)
+        out, _ = await child.process.communicate()
+        return child.process.returncode or 0, out
+
+    code, out = asyncio.run(spawn_help())
+    assert code == 0 and b"decoy" not in out and b"Usage" in out

@@ -196,7 +196,7 @@ async def measure_node_startup(
     nothing and sends nothing; it is terminated once measured. NaN when the line never came."""
     started_s = time.perf_counter()
     process = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "swarm_follow", "node", "follower", "--connect", f"tcp:127.0.0.1:{port}",
+        sys.executable, "-P", "-m", "swarm_follow", "node", "follower", "--connect", f"tcp:127.0.0.1:{port}",
         "--slot", "0", "--uavs", "2", "--broadcast", broadcast,
         stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
     )  # fmt: skip
@@ -283,6 +283,7 @@ async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
     folder = realtime.folder.directory
     baseline = await asyncio.create_subprocess_exec(
         sys.executable,
+        "-P",
         "-c",
         "import sys; from swarm_follow.bench.scale import _baseline_main; _baseline_main(sys.argv[1], sys.argv[2])",
         str(folder / BASELINE_CSV),

@@ -21,9 +21,11 @@ one rigid shape. The limiter is the time-optimal square-root law ArduPilot uses 
 position targets (:func:`swarm_follow.core.shaping.sqrt_controller`): the rate asked for is
 ``sign(e)·√(2·A·(|e| − A/(2k²)))`` beyond ``A/k²`` of error and ``k·e`` inside it, capped at the rate limit,
 and reached at no more than the acceleration limit ``A``. A first-order prefilter (``smoothing_s``) in
-front of it keeps heading motion too quick to fly from reaching the slots: a real copter's heading wobbles
-±1–2° at every corner even at a constant commanded yaw (ArduCopter SITL: up to 0.06 rad/s for half a
-second), which at 100 m is 3 m of slot motion at up to 6 m/s.
+front of it keeps heading motion too quick to fly from reaching the slots. The heading it is given is the
+one the master's autopilot holds (:func:`swarm_follow.core.geo.thrust_vector_heading_rad`), not its Euler
+yaw, which at every corner flown at a constant commanded yaw swings ±1–2° with the tilt alone (ArduCopter
+SITL: 2.5° peak to peak at up to 0.06 rad/s, 4 m of slot motion at 100 m, where the held heading moves
+0.5°).
 
 ``limits=None`` disables the governor (``--formation-turn-rate inf``): the frame is the target heading of
 the newest packet, with the packet's heading rate in ``master`` mode, as the thesis and ArduSim fly.

@@ -18,8 +18,8 @@ A follower's slot is the master's position plus its body-frame slot offset rotat
 heading ψ (:func:`swarm_follow.core.formations.body_to_ned`); its slot error is the horizontal distance from
 there, on the ground station's telemetry (GLOBAL_POSITION_INT of both vehicles). The frame is the one the
 followers fly (:mod:`swarm_follow.core.formation_frame`), computed from the master's broadcast packets when the
-ground station hears them (``--broadcast``); without them, the master's own compass heading (so a heading
-wobble at the master swings far slots too). :class:`RmsWindow` keeps (time, error) samples of
+ground station hears them (``--broadcast``); without them, the master's own compass heading
+(GLOBAL_POSITION_INT's, the Euler yaw: it swings ±1–2° with the tilt at corners, and far slots with it). :class:`RmsWindow` keeps (time, error) samples of
 all followers for the last ``window_s`` (10 s) and returns ``sqrt(mean(error²))``.
 
 Plan view

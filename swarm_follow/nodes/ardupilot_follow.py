@@ -14,7 +14,7 @@ Instead of computing velocity commands, the follower node hands the control loop
 
 Why ``FOLL_ACCEL_H 0``: on ArduPilot builds before May 2026 (like V4.7.0-dev 90700977) FOLLOW's kinematic
 shaping of the lead's heading adds ``(offset × ẑ)·|offset|·ψ̇`` to the offset velocity (wrong sign, and it
-scales with |offset|², so a 50 m slot gets a huge spurious term from a ±2° heading wobble) and its vertical
+scales with |offset|², so a 50 m slot gets a huge spurious term from any heading rate) and its vertical
 estimate drifts (fixed upstream by PRs #33038 and #33109). With FOLL_ACCEL_H = 0 the heading shaping is off
 and FOLLOW dead-reckons the offset point with the lead's velocity: its best working configuration here.
 

@@ -62,6 +62,7 @@ class RealtimeRun:
         log_file = log_path.open("wb")
         process = await asyncio.create_subprocess_exec(
             sys.executable,
+            "-P",  # the node runs the runner's own package, never a swarm_follow/ folder in the working directory
             "-m",
             "swarm_follow",
             *argv,

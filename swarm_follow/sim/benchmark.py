@@ -86,6 +86,7 @@ async def bench(n: int, measure_s: float = 30.0, warmup_s: float = 10.0) -> dict
     base = _free_base_port(n)
     proc = await asyncio.create_subprocess_exec(
         sys.executable,
+        "-P",  # this package, not a swarm_follow/ in the working directory
         "-m",
         "swarm_follow.sim",
         "--vehicles",
