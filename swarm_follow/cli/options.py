@@ -109,8 +109,8 @@ EstimatorParams = Annotated[
 SimParams = Annotated[
     list[str] | None,
     typer.Option(
-        help="An embedded-simulator parameter NAME=VALUE for every vehicle (repeatable; e.g. SIM_YAW_TILT=0 "
-        "and SIM_BODY_RATES=0 for an ideal attitude)."
+        help="An embedded-simulator parameter NAME=VALUE for every vehicle (repeatable; e.g. WPNAV_ACCEL=300, "
+        "or SIM_BODY_RATES=0 for an exact attitude readout)."
     ),
 ]
 

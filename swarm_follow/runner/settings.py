@@ -127,7 +127,7 @@ class RunSettings:
     """The formation frame's turn-rate limit (None, the default: derived, ``auto``; inf: no governor)."""
     sim_params: dict[str, float] = field(default_factory=dict)
     """Embedded simulator parameters NAME=VALUE for every vehicle (its ArduCopter ones and its ``SIM_*``
-    switches, e.g. ``SIM_YAW_TILT 0`` and ``SIM_BODY_RATES 0`` for an ideal attitude)."""
+    switches, e.g. ``SIM_BODY_RATES 0`` for an exact attitude readout)."""
     # virtual-time network model
     latency_s: float = 0.0
     jitter_s: float = 0.0

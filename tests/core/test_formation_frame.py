@@ -121,8 +121,8 @@ def test_a_lost_packet_moves_the_frame_by_a_fraction_of_a_degree() -> None:
 
 
 def test_a_corner_wobble_is_not_passed_on_to_the_slots() -> None:
-    """SITL's heading wobbles ~1.7° at a corner at up to 0.06 rad/s for about half a second: ungoverned, a
-    100 m slot swings at 6 m/s; the frame passes on a fraction of it."""
+    """A heading that wobbles 1.7° at up to 0.06 rad/s for about half a second (SITL's Euler yaw at a corner,
+    a gust or a pilot's twitch): ungoverned, a 100 m slot swings at 6 m/s; the frame passes on a fraction."""
     wobble = math.radians(1.7)
 
     def heading(t: float) -> float:
