@@ -121,15 +121,13 @@ def test_run_backend_ardupilot_one_follower(sitl_binary: Path, tmp_path: Path) -
 @needs_sitl_command
 def test_run_backend_ardupilot_three_followers_zigzag(sitl_binary: Path, tmp_path: Path) -> None:
     """Issue 15's flight: 3 followers (slots −100, −50, +50 m) on the shipped zigzag, real time, default law
-    and governed formation frame. Measured 2026-12-17 (V4.7.0-dev, load average 9–14): RMS 0.77 / 0.39 /
-    1.03 m, max 2.96 / 1.49 / 3.68 m, against the formation frame 0.74 / 0.52 / 0.60 m. The −100 m slot's
-    RMS varies from run to run more than the others': 0.77, 0.79 and 1.60 m in three runs on 2026-12-17
-    (the 1.60 m run on a quiet host with the same code as the 0.79 m one; 1.54 m the session before): in
-    the 1.60 m run that copter followed its own commands worse all flight (commanded vs achieved velocity
-    1.68 against 0.81 m/s RMS) and ticked 80 ms after each master packet instead of 11 ms; the cause is not
-    found. So its bounds are 2.0 m RMS and 1.6 m against the frame (1.40 m in that run); the others are held
-    to about 1.5× of their figures. Issue 15's target (0.8 m RMS, 3 m max for every follower) is not met
-    yet."""
+    and governed formation frame, the formation turning with the heading the master's autopilot holds (not
+    its Euler yaw, which swings 2.5° at each corner). Measured 2026-12-17 (V4.7.0-dev, load average 3–8),
+    two runs: RMS 0.54 / 0.42 / 0.47 and 0.53 / 0.44 / 0.51 m, max 1.75 / 1.28 / 1.40 and 1.71 / 1.37 /
+    1.75 m, against the formation frame 0.48 / 0.40 / 0.48 and 0.48 / 0.42 / 0.53 m (with the Euler yaw:
+    0.77 / 0.39 / 1.03 m RMS, max 3.68 m, and the −100 m slot up to 1.60 m RMS in one run). Every follower
+    is held to issue 15's targets, 0.8 m RMS and 3 m max, and to 0.75 m RMS against the frame (the
+    issue's 0.5 m is met by 5 of these 6 figures)."""
     argv = _run_argv(tmp_path, 3, 1.0, Path("zigzag"))
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -137,9 +135,9 @@ def test_run_backend_ardupilot_three_followers_zigzag(sitl_binary: Path, tmp_pat
     followers = summary["followers"]
     assert isinstance(followers, dict) and len(followers) == 3
     for name, stats in followers.items():
-        assert stats["rms_error_m"] < (2.0 if name == "2" else 1.6), (name, stats["rms_error_m"])
-        assert stats["max_error_m"] < 5.5, (name, stats["max_error_m"])
-        assert stats["rms_error_frame_m"] < (1.6 if name == "2" else 1.2), (name, stats["rms_error_frame_m"])
+        assert stats["rms_error_m"] < 0.8, (name, stats["rms_error_m"])
+        assert stats["max_error_m"] < 3.0, (name, stats["max_error_m"])
+        assert stats["rms_error_frame_m"] < 0.75, (name, stats["rms_error_frame_m"])
         assert stats["min_separation_m"] > 45.0, name
 
 
