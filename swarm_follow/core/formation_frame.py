@@ -66,6 +66,13 @@ at an AUTO corner, rather than asking its outer slots for more speed than they h
 where a fixed floor went on adding its few tenths of m/s to one side of the formation for the whole leg."""
 
 
+MAX_EXTRAPOLATION_S = 10.0
+"""How far past its newest packet :meth:`FormationFrame.at` extrapolates the frame; beyond it the frame holds
+that state. Followers stop following within ``--master-timeout`` (at most 5 s), so their flights never reach
+it; it bounds the cost of a ground station asking for the frame of a master long silent (the integration
+runs in fixed steps: an hour's extrapolation was 180,000 of them per screen refresh)."""
+
+
 class FrameError(ValueError):
     """A formation frame that cannot be built (one clear line)."""
 
@@ -281,10 +288,12 @@ class FormationFrame:
         self._lead_rad -= laps * 2.0 * math.pi
 
     def at(self, master_time_s: float) -> FrameState:
-        """The frame at master time ``master_time_s`` (≥ the last packet's; earlier gives the last state)."""
+        """The frame at master time ``master_time_s`` (≥ the last packet's; earlier gives the last state, and
+        more than :data:`MAX_EXTRAPOLATION_S` later the state at that horizon)."""
         if self._state is None:
             raise FrameError("formation frame: no master packet yet")
         state = self._state
+        master_time_s = min(master_time_s, state.time_s + MAX_EXTRAPOLATION_S)
         if not master_time_s > state.time_s:
             return state
         if not self.governed:
@@ -328,6 +337,7 @@ class FormationFrame:
 
 __all__ = [
     "FRAME_HEADINGS",
+    "MAX_EXTRAPOLATION_S",
     "FormationFrame",
     "FrameError",
     "FrameState",

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from swarm_follow.core.formation_frame import (
+    MAX_EXTRAPOLATION_S,
     SPEED_SHARE,
     FormationFrame,
     FrameError,
@@ -178,3 +179,19 @@ def test_derived_limits_and_bad_values() -> None:
         FormationFrame("sideways")
     with pytest.raises(FrameError, match="no master packet"):
         FormationFrame().at(0.0)
+
+
+def test_extrapolation_holds_beyond_its_horizon_so_a_long_silent_master_costs_nothing() -> None:
+    """A ground station asks for the frame of a master silent for hours (or of packets stamped on another
+    clock): the frame is the state at MAX_EXTRAPOLATION_S past the last packet, computed in at most that
+    many steps, not an integration over the whole silence."""
+    frame = FormationFrame("master", LIMITS)
+    frame.update(0.0, 0.0, 0.0, 0.0, 0.0)
+    frame.update(0.1, math.radians(90.0), 0.0, 0.0, 0.0)  # a quarter turn asked, then silence
+    horizon = frame.at(0.1 + MAX_EXTRAPOLATION_S)
+    assert 0.0 < horizon.heading_rad < math.radians(90.0)  # still turning at the horizon
+    far = frame.at(
+        0.1 + 67_000.0
+    )  # a host's monotonic clock taken for master time: 3.35 million steps before
+    assert far == horizon
+    assert frame.at(0.1 + 0.5 * MAX_EXTRAPOLATION_S) != horizon  # within the horizon nothing changes
