@@ -226,7 +226,7 @@ def analyse_corner(rows: np.ndarray) -> CornerAnalysis:
     rows = rows[np.sort(keep)]
     if len(rows) < 3:
         raise ValueError("need at least three ATTITUDE samples")
-    t_s, roll, pitch, yaw, _p, q, r = rows.T
+    t_s, roll, pitch, yaw, p, q, r = rows.T
     heading = np.unwrap(yaw)
     derivative = (heading[2:] - heading[:-2]) / (t_s[2:] - t_s[:-2])
     mid = slice(1, -1)
@@ -235,7 +235,7 @@ def analyse_corner(rows: np.ndarray) -> CornerAnalysis:
     held = np.unwrap([thrust_vector_heading_rad(*a) for a in zip(roll, pitch, yaw, strict=True)])
     held_derivative = (held[2:] - held[:-2]) / (t_s[2:] - t_s[:-2])
     held_rate = np.array(
-        [thrust_vector_heading_rate_rad_s(*a) for a in zip(roll, pitch, yaw, _p, q, r, strict=True)]
+        [thrust_vector_heading_rate_rad_s(*a) for a in zip(roll, pitch, yaw, p, q, r, strict=True)]
     )
     return CornerAnalysis(
         roll_max_deg=float(np.degrees(np.max(np.abs(roll)))),
