@@ -135,3 +135,40 @@ def test_ffpid_equals_the_vector_formula(accel_command: float) -> None:
             np.testing.assert_allclose(cmd.acc_ned_m_s2, acc, rtol=1e-15, atol=1e-14)
         else:
             assert cmd.acc_ned_m_s2 is None
+
+
+def _angles(rng: np.random.Generator) -> list[float]:
+    """Angles of every scale, with the wrap's edge cases (±π, ±2π, values a hair off zero)."""
+    edges = [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi, 1e-20, -1e-20, 5e-324, -1e300,
+             math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0)]  # fmt: skip
+    scaled = (rng.uniform(-1e6, 1e6, 4 * N_CASES) * rng.random(4 * N_CASES) ** 8).tolist()
+    return edges + rng.uniform(-10.0, 10.0, 4 * N_CASES).tolist() + scaled
+
+
+def _same_float(ours: object, ref: object) -> bool:
+    return type(ours) is float and ours == ref and math.copysign(1.0, ours) == math.copysign(1.0, float(ref))  # type: ignore[arg-type]
+
+
+def test_the_angle_helpers_math_paths_equal_their_numpy_paths() -> None:
+    from swarm_follow.core.geo import angle_diff_rad, track_rad, wrap_2pi
+
+    angles = _angles(np.random.default_rng(1))
+    for a, b in zip(angles, reversed(angles), strict=True):
+        a64, b64 = np.float64(a), np.float64(b)  # not a Python float: the numpy path
+        assert _same_float(angle_diff_rad(a, b), angle_diff_rad(a64, b64)), (a, b)
+        assert _same_float(track_rad(a, b), track_rad(a64, b64)), (a, b)
+        assert _same_float(wrap_2pi(a), wrap_2pi(a64)), a
+
+
+@pytest.mark.parametrize("args", [(math.nan, 0.0), (0.0, math.inf), (-math.inf, 1.0)])
+def test_the_angle_helpers_math_paths_reject_what_their_numpy_paths_reject(args: tuple[float, float]) -> None:
+    from swarm_follow.core.geo import GeoError, angle_diff_rad, track_rad, wrap_2pi
+
+    for f, fargs in (
+        (angle_diff_rad, args),
+        (track_rad, args),
+        (wrap_2pi, args[:1] if not math.isfinite(args[0]) else args[1:]),
+    ):
+        for conv in (float, np.float64):
+            with pytest.raises(GeoError, match="must be finite"):
+                f(*map(conv, fargs))
