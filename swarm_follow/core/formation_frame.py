@@ -37,7 +37,7 @@ import math
 from dataclasses import dataclass
 
 from swarm_follow.core.geo import angle_diff_rad, track_rad, wrap_pi
-from swarm_follow.core.shaping import sqrt_controller
+from swarm_follow.core.shaping import saturating_error, sqrt_controller
 
 FRAME_HEADINGS: tuple[str, ...] = ("master", "track", "fixed")
 """The headings a formation frame can follow (``--formation-heading``)."""
@@ -64,6 +64,11 @@ leaves nothing for the rotation: the formation then turns (almost) only where th
 at an AUTO corner, rather than asking its outer slots for more speed than they have; a master at the cap
 (ArduCopter's AUTO legs at WPNAV_SPEED fly at what the followers' airframe sustains) stops it altogether,
 where a fixed floor went on adding its few tenths of m/s to one side of the formation for the whole leg."""
+
+
+LAP_MARGIN_RAD = 0.2
+"""Beyond the lead at which the governor turns at its rate limit, how much lead a dropped lap leaves the frame
+(:meth:`FormationFrame._laps_to_drop`): the prefiltered target lags the raw one by its smoothing."""
 
 
 MAX_EXTRAPOLATION_S = 10.0
@@ -217,7 +222,8 @@ class FormationFrame:
         self._lead_rad = 0.0
         """How far the prefiltered target is ahead of the frame (unwrapped)."""
         self._target_lead_rad = 0.0
-        """How far the newest target is ahead of the frame (unwrapped, less than a lap)."""
+        """How far the newest target is ahead of the frame (unwrapped: less than a lap beyond the margin of
+        :meth:`_laps_to_drop`)."""
         self._target_rad = 0.0
         self._master_speed_m_s = 0.0
         self._master_accel_m_s2 = 0.0
@@ -280,12 +286,32 @@ class FormationFrame:
             return
         self._state, self._lead_rad, self._target_lead_rad = self._integrate(master_time_s)
         # The target's lead over the frame, unwrapped: a master spinning faster than the formation may turn
-        # is followed round in its direction (up to one lap behind), never reversed on at ±180°.
+        # is followed round in its direction (up to a lap behind, plus the margin of _laps_to_drop), never
+        # reversed on at ±180°.
         self._target_lead_rad += angle_diff_rad(target, self._target_rad)
         self._target_rad = target
-        laps = math.trunc(self._target_lead_rad / (2.0 * math.pi))
+        laps = self._laps_to_drop()
         self._target_lead_rad -= laps * 2.0 * math.pi
         self._lead_rad -= laps * 2.0 * math.pi
+
+    def _laps_to_drop(self) -> int:
+        """Whole laps both leads (the raw and the prefiltered target's) are ahead of the frame beyond a
+        margin: the lead at which the governor already asks for its rate limit, plus
+        :data:`LAP_MARGIN_RAD`, at most π. A frame that a faster-spinning master laps keeps turning at its
+        limit through the drop: dropping down to a lead of almost 0 made it brake for a moment as the
+        master's heading came round past it, once per lap (a 1.5 m/s bump at a 100 m slot)."""
+        lead, target_lead = self._lead_rad, self._target_lead_rad
+        if lead * target_lead <= 0.0:
+            return 0
+        assert self._state is not None and self.limits is not None
+        rate = self._state.rate_rad_s
+        max_rate = self.limits.max_rate_rad_s(self._master_speed_m_s)
+        max_accel = self.limits.max_accel_rad_s2(rate, self._master_accel_m_s2)
+        margin = min(math.pi, saturating_error(max_rate, self.gain_1_s, max_accel) + LAP_MARGIN_RAD)
+        ahead = min(abs(lead), abs(target_lead)) - margin
+        if ahead < 2.0 * math.pi:
+            return 0
+        return int(math.copysign(math.trunc(ahead / (2.0 * math.pi)), lead))
 
     def at(self, master_time_s: float) -> FrameState:
         """The frame at master time ``master_time_s`` (≥ the last packet's; earlier gives the last state, and

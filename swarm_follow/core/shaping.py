@@ -31,6 +31,21 @@ def sqrt_controller(error: float, p: float, second_ord_lim: float, dt_s: float) 
     return rate
 
 
+def saturating_error(rate: float, p: float, second_ord_lim: float) -> float:
+    """The smallest error for which :func:`sqrt_controller` (without its ``dt_s`` clamp) asks for ``rate``
+    (≥ 0): its inverse on the positive side."""
+    if rate <= 0.0:
+        return 0.0
+    if second_ord_lim <= 0.0:
+        return rate / p if p > 0.0 else math.inf
+    if p == 0.0:
+        return rate * rate / (2.0 * second_ord_lim)
+    linear_dist = second_ord_lim / (p * p)
+    if rate <= p * linear_dist:
+        return rate / p
+    return rate * rate / (2.0 * second_ord_lim) + linear_dist / 2.0
+
+
 def sqrt_controller_2d(err_n: float, err_e: float, p: float, lim: float, dt_s: float) -> tuple[float, float]:
     """:func:`sqrt_controller` on the length of the horizontal error vector, along its direction."""
     length = math.hypot(err_n, err_e)
@@ -40,4 +55,4 @@ def sqrt_controller_2d(err_n: float, err_e: float, p: float, lim: float, dt_s: f
     return err_n * c, err_e * c
 
 
-__all__ = ["sqrt_controller", "sqrt_controller_2d"]
+__all__ = ["saturating_error", "sqrt_controller", "sqrt_controller_2d"]

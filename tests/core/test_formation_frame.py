@@ -144,6 +144,19 @@ def test_a_master_spinning_faster_than_the_formation_may_turn_is_followed_round(
     assert turned == pytest.approx(2 * math.pi, abs=1e-6)  # 720° asked: one lap behind at most is kept
 
 
+def test_a_frame_lapped_by_a_spinning_master_turns_at_its_limit_through_every_lap() -> None:
+    """A master spinning on (15°/s, faster than the 4.8°/s the 100 m slot allows) laps the frame every 35 s.
+    Each lap dropped from the frame's lead once left it almost 0: the frame braked for a moment as the master's
+    heading came round past it, then sped up again, a 1.5 m/s bump at the 100 m slot once per lap."""
+    spin = math.radians(15.0)
+    states = fly(FormationFrame("master", LIMITS), lambda t: math.remainder(spin * t, 2 * math.pi), 200.0)
+    max_rate = LIMITS.max_rate_rad_s(0.0)
+    first = next(k for k, s in enumerate(states) if s.rate_rad_s >= max_rate - 1e-12)
+    assert states[first].time_s < 10.0
+    assert min(s.rate_rad_s for s in states[first:]) == pytest.approx(max_rate, abs=1e-12)
+    assert spin * 200.0 - 2 * math.pi * 5 > max_rate * 200.0  # the master lapped it five times meanwhile
+
+
 def test_track_mode_follows_the_course_and_holds_it_when_slow() -> None:
     frame = FormationFrame("track", None)
     frame.update(0.0, 1.0, 0.0, 0.0, 0.0)  # hovering: the master's yaw until it first moves
