@@ -17,8 +17,11 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/swarm-follow run --formation linear
 
+# The default run on TEST_WORKERS pytest-xdist workers; the real-time tests share one (tests/conftest.py).
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -m "not slow" tests
+	$(BIN)/python -m pytest -m "not slow" -n $(TEST_WORKERS) --dist loadgroup tests
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow tests

@@ -47,7 +47,27 @@ def _sitl_binary_or_reason() -> tuple[Path | None, str]:
         return None, f"ArduPilot SITL binary not found: {exc}"
 
 
+REAL_TIME_GROUPS = {
+    "test_sitl.py": "sitl",
+    "test_sitl_flight.py": "sitl",
+    "test_process_faults.py": "node_processes",
+    "test_run_e2e.py": "node_processes",
+}
+"""Test modules that fly in real time with bounds or timeouts that the host's scheduling can move (SITL
+flights; node processes killed and restarted), and the xdist group each runs in under ``pytest -n`` (``make
+test``): a group runs one test at a time on one worker, so no two SITL swarms, and no two process-fault
+flights, ever share the machine. Every other module is a group of its own, so a module-scoped fixture (a
+flight shared by a module's tests) is built once."""
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # The real-time groups first: each is a few minutes of one worker, and collected last (tests/test_*.py)
+    # they were the run's tail, one worker flying them while the other sat idle.
+    items.sort(key=lambda item: item.path.name not in REAL_TIME_GROUPS)
+    for item in items:
+        item.add_marker(
+            pytest.mark.xdist_group(REAL_TIME_GROUPS.get(item.path.name, item.nodeid.split("::")[0]))
+        )
     binary, reason = _sitl_binary_or_reason()
     if binary is not None:
         return
