@@ -61,9 +61,6 @@ flight shared by a module's tests) is built once."""
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    # The real-time groups first: each is a few minutes of one worker, and collected last (tests/test_*.py)
-    # they were the run's tail, one worker flying them while the other sat idle.
-    items.sort(key=lambda item: item.path.name not in REAL_TIME_GROUPS)
     for item in items:
         item.add_marker(
             pytest.mark.xdist_group(REAL_TIME_GROUPS.get(item.path.name, item.nodeid.split("::")[0]))
