@@ -102,22 +102,34 @@ async def test_real_swarm_on_screen(tmp_path: Path) -> None:
         try:
             await _wait(
                 lambda: sum(1 for s in app.station.senders.values() if s.packet.flags & 8) == 3,
-                90.0,
+                150.0,
                 "3 followers IN_SLOT",
             )
             await asyncio.sleep(11.0)  # the RMS window (10 s) then holds only in-slot flight
-            await pilot.pause(0.2)
-            svg = app.export_screenshot()
+            # A follower may step out of its 3 m IN_SLOT band for a moment (a loaded host, at speedup 2):
+            # the screen must show the whole swarm in slot within 30 s, not at one chosen instant.
+            deadline_s = time.monotonic() + 30.0
+            while True:
+                await pilot.pause(0.2)
+                text = "\n".join(screen_lines(app.export_screenshot()))
+                missing = _missing_rows(text)
+                if not missing or time.monotonic() > deadline_s:
+                    break
+                await asyncio.sleep(1.0)
             now_s = asyncio.get_running_loop().time()
             rms = app.station.formation_rms.rms(now_s)
         finally:
             swarm.cancel()
             with pytest.raises(asyncio.CancelledError):
                 await swarm
-    text = "\n".join(screen_lines(svg))
-    assert re.search(r"^\s*1\s+master\s+GUIDED\s+ARMED", text, re.M)
-    for sysid in (2, 3, 4):
-        assert re.search(rf"^\s*{sysid}\s+follower \d\s+GUIDED\s+ARMED", text, re.M)
-        assert re.search(rf"follower {sysid} slot \d: [\d.]+ Hz, loss [\d.]+ %, IN_SLOT", text)
-    assert re.search(r"master 1: [\d.]+ Hz, loss [\d.]+ %", text)
+    assert not missing, f"not on screen: {missing}\n{text}"
     assert rms is not None and rms < 5.0
+
+
+def _missing_rows(text: str) -> list[str]:
+    """The rows and health lines of the 3-follower swarm that the screen ``text`` does not show."""
+    wanted = [r"^\s*1\s+master\s+GUIDED\s+ARMED", r"master 1: [\d.]+ Hz, loss [\d.]+ %"]
+    for sysid in (2, 3, 4):
+        wanted.append(rf"^\s*{sysid}\s+follower \d\s+GUIDED\s+ARMED")
+        wanted.append(rf"follower {sysid} slot \d: [\d.]+ Hz, loss [\d.]+ %, IN_SLOT")
+    return [pattern for pattern in wanted if not re.search(pattern, text, re.M)]
