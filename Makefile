@@ -17,7 +17,7 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/swarm-follow run --formation linear
 
-# The default run on TEST_WORKERS pytest-xdist workers; the real-time tests share one (tests/conftest.py).
+# The default run on TEST_WORKERS pytest-xdist workers; each real-time group keeps to one (tests/conftest.py).
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
