@@ -404,8 +404,8 @@ def angle_diff_rad(a_rad: FloatOrArray, b_rad: FloatOrArray) -> NDArray[np.float
 def angle_diff_rad(a_rad: Any, b_rad: Any) -> Any:
     """Signed smallest rotation from ``b`` to ``a``: ``wrap_pi(a − b)``, in [−π, π) (half a turn is −π).
     Validated: a non-finite angle raises :class:`GeoError`. Two Python floats take a ``math`` path,
-    bit-identical to the numpy one: 1.5 µs a call against 42 µs (timeit, beside a test run); the formation
-    frame calls it on every packet."""
+    bit-identical to the numpy one: 1.5 µs a call, against 42 µs for two ``np.float64`` (their
+    construction included; timeit, beside a test run). The formation frame calls it on every packet."""
     if type(a_rad) is float and type(b_rad) is float:
         _check_finite(_ANGLE_DIFF_ARGS, (a_rad, b_rad))
         return wrap_pi(a_rad - b_rad)

@@ -149,12 +149,19 @@ def test_a_frame_lapped_by_a_spinning_master_turns_at_its_limit_through_every_la
     Each lap dropped from the frame's lead once left it almost 0: the frame braked for a moment as the master's
     heading came round past it, then sped up again, a 1.5 m/s bump at the 100 m slot once per lap."""
     spin = math.radians(15.0)
-    states = fly(FormationFrame("master", LIMITS), lambda t: math.remainder(spin * t, 2 * math.pi), 200.0)
+
+    def heading(t: float) -> float:
+        return math.remainder(spin * t, 2 * math.pi)
+
+    states = fly(FormationFrame("master", LIMITS), heading, 200.0)
     max_rate = LIMITS.max_rate_rad_s(0.0)
     first = next(k for k, s in enumerate(states) if s.rate_rad_s >= max_rate - 1e-12)
     assert states[first].time_s < 10.0
     assert min(s.rate_rad_s for s in states[first:]) == pytest.approx(max_rate, abs=1e-12)
-    assert spin * 200.0 - 2 * math.pi * 5 > max_rate * 200.0  # the master lapped it five times meanwhile
+    # ... while the master's heading came round past the frame's (a lap dropped) every time it lapped it
+    ahead = [angle_diff_rad(heading(s.time_s), s.heading_rad) for s in states]
+    passes = sum(1 for a, b in itertools.pairwise(ahead) if a < 0.0 <= b and b - a < 1.0)
+    assert passes >= 5
 
 
 def test_track_mode_follows_the_course_and_holds_it_when_slow() -> None:

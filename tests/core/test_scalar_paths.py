@@ -164,11 +164,8 @@ def test_the_angle_helpers_math_paths_equal_their_numpy_paths() -> None:
 def test_the_angle_helpers_math_paths_reject_what_their_numpy_paths_reject(args: tuple[float, float]) -> None:
     from swarm_follow.core.geo import GeoError, angle_diff_rad, track_rad, wrap_2pi
 
-    for f, fargs in (
-        (angle_diff_rad, args),
-        (track_rad, args),
-        (wrap_2pi, args[:1] if not math.isfinite(args[0]) else args[1:]),
-    ):
+    bad = next(a for a in args if not math.isfinite(a))
+    for f, fargs in ((angle_diff_rad, args), (track_rad, args), (wrap_2pi, (bad,))):
         for conv in (float, np.float64):
             with pytest.raises(GeoError, match="must be finite"):
                 f(*map(conv, fargs))
