@@ -28,7 +28,28 @@ log = logging.getLogger("swarm_follow.runlog")
 
 
 def format_value(value: Any) -> str:
-    """Compact text for a CSV cell: ints as ints, floats ``%.10g``, NaN/None/unformattable → ''."""
+    """Compact text for a CSV cell: ints as ints, floats ``%.10g``, NaN/None/unformattable → ''.
+
+    Python and numpy floats, ints and strings (nearly every cell of a node's log row) take a path of exact
+    type checks; everything else goes through the abstract number types (:func:`_format_general`), with the
+    same text."""
+    kind = type(value)
+    if kind is float or kind is np.float64:
+        if value != value:  # NaN
+            return ""
+        if value == math.inf or value == -math.inf:
+            return "inf" if value > 0 else "-inf"
+        s = f"{float(value):.10g}"
+        return "0" if s == "-0" else s
+    if kind is int:
+        return str(value)
+    if kind is str:
+        return value
+    return _format_general(value)
+
+
+def _format_general(value: Any) -> str:
+    """:func:`format_value` for any value: bools, numpy scalars, enums, None, anything with a ``str``."""
     try:
         if value is None:
             return ""

@@ -174,6 +174,17 @@ def test_format_value() -> None:
     assert format_value(-np.inf) == "-inf"
 
 
+@pytest.mark.parametrize(
+    "value",
+    [0.0, -0.0, 1.5, -2.25e-300, 1e300, 39.48251235, math.nan, math.inf, -math.inf, np.float64(-0.0),
+     np.float64(12345.678901234), np.float64(np.nan), np.float64(-np.inf), 0, -7, 2**70, "holding", ""],
+)  # fmt: skip
+def test_format_value_fast_path_writes_what_the_general_path_writes(value: object) -> None:
+    from swarm_follow.runlog.writing import _format_general
+
+    assert format_value(value) == _format_general(value)
+
+
 def test_csv_flushes_periodically(tmp_path: Path) -> None:
     log = CsvLog(tmp_path / "f.csv", ["a"], flush_interval_s=0.0)
     log.row(a=1)
