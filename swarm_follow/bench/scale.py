@@ -85,20 +85,37 @@ def read_proc_rss_mb(pid: int, proc_root: Path = Path("/proc")) -> tuple[float, 
 
 @dataclass
 class CpuSampler:
-    """Keeps each named process's latest ``(cpu_s, age_s)``; ``cpu_fraction`` = cpu_s / age_s; and its
-    peak resident memory (``rss_mb``, MiB; NaN where /proc has no status)."""
+    """Keeps each named process's latest ``(cpu_s, age_s)``; ``cpu_fraction`` = cpu_s / age_s over its whole
+    life; ``cpu_fraction_steady`` over the middle half of its life (for a node: in flight, its start-up,
+    take-off and landing left out); and its peak resident memory (``rss_mb``, MiB; NaN where /proc has no
+    status)."""
 
     proc_root: Path = Path("/proc")
     latest: dict[str, tuple[int, float, float]] = field(default_factory=dict)
     peak_rss_mb: dict[str, float] = field(default_factory=dict)
+    history: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
+    """Every sample of each process: ``(age_s, cpu_s)``."""
 
     def sample(self, name: str, pid: int) -> None:
         got = read_proc_cpu(pid, self.proc_root)
         if got is not None:
             self.latest[name] = (pid, got[0], got[1])
+            self.history.setdefault(name, []).append((got[1], got[0]))
         rss = read_proc_rss_mb(pid, self.proc_root)
         if rss is not None:
             self.peak_rss_mb[name] = max(self.peak_rss_mb.get(name, 0.0), rss[1])
+
+    def steady_fraction(self, name: str) -> float:
+        """CPU fraction between the first and the last sample within the middle half of the process's
+        sampled life (NaN with fewer than two samples there)."""
+        samples = self.history.get(name, [])
+        if not samples:
+            return math.nan
+        age_s = samples[-1][0]
+        window = [(a, c) for a, c in samples if 0.25 * age_s <= a <= 0.75 * age_s]
+        if len(window) < 2 or window[-1][0] <= window[0][0]:
+            return math.nan
+        return (window[-1][1] - window[0][1]) / (window[-1][0] - window[0][0])
 
     def table(self) -> pd.DataFrame:
         return pd.DataFrame(
@@ -109,11 +126,12 @@ class CpuSampler:
                     "cpu_s": c,
                     "age_s": a,
                     "cpu_fraction": c / a if a > 0 else math.nan,
+                    "cpu_fraction_steady": self.steady_fraction(n),
                     "rss_mb": self.peak_rss_mb.get(n, math.nan),
                 }
                 for n, (pid, c, a) in sorted(self.latest.items())
             ],
-            columns=["process", "pid", "cpu_s", "age_s", "cpu_fraction", "rss_mb"],
+            columns=["process", "pid", "cpu_s", "age_s", "cpu_fraction", "cpu_fraction_steady", "rss_mb"],
         )
 
 
@@ -180,6 +198,10 @@ def analyse_scale_run(run_dir: Path | str) -> dict[str, Any]:
         fol = cpu[cpu["process"].astype(str).str.startswith("follower")]
         out["cpu_follower_mean"] = float(fol["cpu_fraction"].mean()) if len(fol) else math.nan
         out["cpu_follower_max"] = float(fol["cpu_fraction"].max()) if len(fol) else math.nan
+        if "cpu_fraction_steady" in fol:
+            steady = fol["cpu_fraction_steady"]
+            out["cpu_follower_steady_mean"] = float(steady.mean()) if len(fol) else math.nan
+            out["cpu_follower_steady_max"] = float(steady.max()) if len(fol) else math.nan
         if "rss_mb" in fol:
             out["rss_follower_mb"] = float(fol["rss_mb"].mean()) if len(fol) else math.nan
             out["rss_follower_max_mb"] = float(fol["rss_mb"].max()) if len(fol) else math.nan
@@ -252,14 +274,28 @@ def scale_checks(table: pd.DataFrame) -> list[Check]:
     checks: list[Check] = []
     ok = table[table["status"].astype(str).eq("ok")] if "status" in table else table
     claim = f"a follower node ≤ {100 * FOLLOWER_CPU_TARGET:g} % of a core at 10 Hz control and broadcast"
-    cpu = ok["cpu_follower_mean"].dropna() if "cpu_follower_mean" in ok else pd.Series(dtype=float)
+    # In flight (the middle half of each follower's life) where the run has it; its start-up is measured
+    # on its own (follower_startup_cpu) and its whole life beside it (follower_cpu_lifetime).
+    steady = "cpu_follower_steady_mean" in ok and ok["cpu_follower_steady_mean"].notna().any()
+    column, span = (
+        ("cpu_follower_steady_mean", "in flight") if steady else ("cpu_follower_mean", "over its life")
+    )
+    cpu = ok[column].dropna() if column in ok else pd.Series(dtype=float)
+    runs = ", ".join(str(int(n)) for n in ok["followers"]) if "followers" in ok else "?"
     if len(cpu):
         worst = float(cpu.max())
-        detail = f"worst run {100 * worst:.1f} % (runs with {', '.join(str(int(n)) for n in ok['followers'])} followers)"
+        detail = f"worst run {100 * worst:.1f} % {span} (runs with {runs} followers)"
         status = "PASS" if worst <= FOLLOWER_CPU_TARGET else "FAIL"
         checks.append(Check("follower_cpu", claim, status, detail, worst, FOLLOWER_CPU_TARGET))
     else:
         checks.append(not_evaluated("follower_cpu", claim, "an ok scale run with CPU samples"))
+    lifetime = ok["cpu_follower_mean"].dropna() if steady else pd.Series(dtype=float)
+    if len(lifetime):
+        worst = float(lifetime.max())
+        what = "a follower node's CPU over its whole life (start-up, take-off and landing included)"
+        checks.append(
+            Check("follower_cpu_lifetime", what, "MEASURED", f"worst run {100 * worst:.1f} %", worst)
+        )
     n = SCALE_TARGET_FOLLOWERS
     claim = f"{n} followers in real time: p99 tick lateness ≤ bare 10 ms loop's p99 + {1000 * LATENESS_MARGIN_S:g} ms"
     big = ok[ok["followers"] == n] if "followers" in ok else ok.iloc[0:0]
@@ -400,7 +436,8 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
     return (
         f"{row['followers']:>3} followers: p99 tick lateness {ms('p99_tick_lateness_s')} ({met}, target ≤ 20 ms; "
         f"bare 10 ms loop p99 {ms('baseline_p99_lateness_s')}), p99 packet age {ms('p99_master_age_s')}, "
-        f"CPU per follower {pct('cpu_follower_mean')} (max {pct('cpu_follower_max')}), simulator "
+        f"CPU per follower {pct('cpu_follower_steady_mean')} in flight, {pct('cpu_follower_mean')} over its "
+        f"life (max {pct('cpu_follower_max')}), simulator "
         f"{pct('cpu_simulator')}, master {pct('cpu_master')}; {row.get('status')}"
     )
 
@@ -413,6 +450,7 @@ def scale_markdown(table: pd.DataFrame, checks: Sequence[Check] = ()) -> str:
         ("baseline_p99_lateness_s", "bare loop p99 s", ".4f"),
         ("baseline_max_lateness_s", "bare loop max s", ".3f"),
         ("p99_master_age_s", "p99 packet age s", ".3f"),
+        ("cpu_follower_steady_mean", "CPU/follower in flight", ".3f"),
         ("cpu_follower_mean", "CPU/follower", ".3f"),
         ("cpu_follower_max", "CPU/follower max", ".3f"),
         ("cpu_simulator", "CPU simulator", ".3f"),

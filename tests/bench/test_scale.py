@@ -67,6 +67,30 @@ def test_cpu_sampler_parses_a_synthetic_proc(tmp_path: Path) -> None:
     assert sampler.table()["rss_mb"].iloc[0] == pytest.approx(200.0)
 
 
+def _write_proc_stat(root: Path, pid: int, *, uptime_s: float, cpu_s: float, start_s: float = 0.0) -> None:
+    """A /proc with one process: ``cpu_s`` of user time, started ``start_s`` after boot, now ``uptime_s``."""
+    tick = bench.scale._CLK_TCK
+    (root / "uptime").write_text(f"{uptime_s:.2f} 0.00\n")
+    (root / str(pid)).mkdir(exist_ok=True)
+    fields = ["S", "1", str(pid), str(pid)] + ["0"] * 7 + [str(round(cpu_s * tick)), "0"] + ["0"] * 8
+    fields[19] = str(round(start_s * tick))  # starttime: field 22 of stat, the 20th after the comm
+    (root / str(pid) / "stat").write_text(f"{pid} (python) {' '.join(fields)} 0 0\n")
+
+
+def test_cpu_sampler_steady_fraction_leaves_out_the_start_up(tmp_path: Path) -> None:
+    # 2 s of CPU in the first 10 s of a 200 s life (start-up, take-off), then 1 % of a core
+    sampler = bench.CpuSampler(proc_root=tmp_path)
+    for age_s in range(10, 201, 10):
+        _write_proc_stat(tmp_path, 7, uptime_s=100.0 + age_s, cpu_s=2.0 + 0.01 * (age_s - 10), start_s=100.0)
+        sampler.sample("follower_2", 7)
+    row = sampler.table().iloc[0]
+    assert row["cpu_fraction"] == pytest.approx((2.0 + 1.9) / 200.0, abs=1e-3)
+    assert row["cpu_fraction_steady"] == pytest.approx(0.01, abs=1e-3)
+    lone = bench.CpuSampler(proc_root=tmp_path)
+    lone.sample("follower_3", 7)
+    assert math.isnan(lone.table()["cpu_fraction_steady"].iloc[0])  # one sample: no steady figure
+
+
 def test_read_proc_rss_of_this_process() -> None:
     got = bench.read_proc_rss_mb(os.getpid())
     assert got is not None
@@ -96,6 +120,21 @@ def test_scale_checks_pass_and_fail_with_numbers() -> None:
         "follower_startup_cpu": "MEASURED",
     }
     assert checks["follower_cpu"].measured == pytest.approx(0.019)  # the worst run
+    assert "over its life" in checks["follower_cpu"].detail  # a table without in-flight figures
+    in_flight = {
+        c.name: c
+        for c in bench.scale_checks(
+            _scale_table(cpu_follower_mean=0.03, cpu_follower_steady_mean=0.018).assign(
+                cpu_follower_steady_mean=[0.012, 0.018]
+            )
+        )
+    }
+    assert in_flight["follower_cpu"].status == "PASS" and in_flight["follower_cpu"].measured == pytest.approx(
+        0.018
+    )
+    assert "in flight" in in_flight["follower_cpu"].detail
+    assert in_flight["follower_cpu_lifetime"].status == "MEASURED"
+    assert in_flight["follower_cpu_lifetime"].measured == pytest.approx(0.03)
     assert checks["scale_50_lateness"].measured == pytest.approx(0.005)
     assert (
         checks["follower_rss"].measured == pytest.approx(82.0) and "82.0 MiB" in checks["follower_rss"].detail
@@ -152,6 +191,7 @@ def _scale_folder(tmp_path: Path) -> Path:
             "cpu_s": [1.0, 3.0, 2.0, 8.0],
             "age_s": [100.0] * 4,
             "cpu_fraction": [0.01, 0.03, 0.02, 0.08],
+            "cpu_fraction_steady": [0.005, 0.025, 0.015, 0.07],
         }
     ).to_csv(d / bench.CPU_CSV, index=False)
     pd.DataFrame({"lateness_s": np.concatenate([np.zeros(5990), np.full(10, 0.1)])}).to_csv(
@@ -171,7 +211,10 @@ def test_analyse_scale_run_on_a_synthetic_folder(tmp_path: Path) -> None:
     assert out["baseline_max_lateness_s"] == pytest.approx(0.1)
     assert out["baseline_over_50ms_per_min"] == pytest.approx(10.0)  # 10 overruns in 60 s of 10 ms ticks
     line = bench.format_scale_row({**out, "status": "ok"})
-    assert "p99 tick lateness 30.0 ms (not met" in line and "CPU per follower 2.0 %" in line
+    assert out["cpu_follower_steady_mean"] == pytest.approx(0.015)
+    assert out["cpu_follower_steady_max"] == pytest.approx(0.025)
+    assert "p99 tick lateness 30.0 ms (not met" in line
+    assert "CPU per follower 1.5 % in flight, 2.0 % over its life" in line
 
 
 async def test_bare_sleep_loop_writes_its_lateness(tmp_path: Path) -> None:
