@@ -157,6 +157,45 @@ def test_forged_replayed_and_garbage_packets_never_move_the_follower(short_missi
     assert result.exit_codes["2"] == 0
 
 
+def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_mission: Path) -> None:
+    """A broadcast reaches its sender: the follower hears each of its own packets back (dropped before
+    decoding), and here also old copies of them and forged ones under its sysid 25 m off its position."""
+    sent = {"replayed": 0, "forged": 0}
+    peers_seen: set[int] = set()
+
+    async def echo(world: Any, bus: transport.MemoryBus, nodes: dict[str, Any]) -> None:
+        follower = await _wait_following(nodes)
+        sniffer = bus.subscriber()
+        spoofer = bus.publisher()
+        own: list[bytes] = []
+        for _ in range(2000):  # bounded: about 60 s of traffic
+            if follower.phase not in ("following", "holding"):
+                return
+            datagram = await sniffer.recv()
+            peers_seen.update(follower.peers)
+            packet = wire.decode(datagram.data)
+            if packet.role != wire.Role.FOLLOWER or packet.sysid != 2 or datagram.data in own:
+                continue
+            own.append(datagram.data)
+            if len(own) > 10:
+                spoofer.publish(own[-10])  # a copy from a second ago
+                sent["replayed"] += 1
+            forged = wire.StatePacket(
+                **{**packet.__dict__, "lat_e7": packet.lat_e7 + 2250, "seq": packet.seq + 5}
+            )
+            spoofer.publish(wire.encode(forged))
+            sent["forged"] += 1
+
+    result = _fly(short_mission, during=echo)
+    assert sent["replayed"] > 50 and sent["forged"] > 50
+    assert peers_seen == set()  # 1 follower: nobody but itself, which never counts
+    assert result.exit_codes["2"] == 0
+    # and nothing it did changed: every command is the one of the same flight without the copies
+    plain = _fly(short_mission)
+    columns = ["cmd_vel_n_m_s", "cmd_vel_e_m_s", "cmd_vel_d_m_s", "safety_state", "nearest_vehicle_m"]
+    pd.testing.assert_frame_equal(result.followers["2"][columns], plain.followers["2"][columns])
+
+
 def test_duplicated_and_reordered_packets(short_mission: Path) -> None:
     bus = transport.MemoryBus(duplicate=0.2, reorder=0.2, jitter_s=0.05, seed=3)
     result = _fly(short_mission, bus=bus)

@@ -176,7 +176,7 @@ class RecordingFreshness:
 class FailingStartVehicle(FakeVehicle):
     """Airborne already (armed), but its link fails when the node asks for telemetry."""
 
-    async def request_streams(self, rate_hz: float) -> None:
+    async def request_messages(self, rates_hz: dict[str, float]) -> None:
         raise ConnectionError("link lost")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import os
 import signal
@@ -75,6 +76,21 @@ def _signal_mid_run(
     return proc.returncode, out, err
 
 
+def _tlog_rates_hz(path: Path, sysid: int) -> dict[str, float]:
+    """Messages a second from vehicle ``sysid`` in a tlog, by type, over the time from its first to its last."""
+    from pymavlink import mavutil
+
+    tlog = mavutil.mavlink_connection(str(path))
+    counts: collections.Counter[str] = collections.Counter()
+    stamps: list[float] = []
+    while (msg := tlog.recv_match()) is not None:
+        if msg.get_srcSystem() == sysid:
+            counts[msg.get_type()] += 1
+            stamps.append(msg._timestamp)
+    span_s = stamps[-1] - stamps[0]
+    return {name: n / span_s for name, n in counts.items()}
+
+
 def test_run_linear_two_followers(tmp_path: Path) -> None:
     proc = subprocess.run(_run_args(tmp_path, 2), capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -97,6 +113,14 @@ def test_run_linear_two_followers(tmp_path: Path) -> None:
     for log in ("master", "follower_2", "follower_3"):
         assert (folder / f"{log}.tlog").stat().st_size > 10_000
         assert (folder / "logs" / f"{log}.log").exists()
+    # Each node got what it asked its autopilot for, and nothing else: position at 20 Hz on the master and at
+    # the control rate (10 Hz) on a follower, none of the stream groups' messages nobody reads.
+    for log, sysid, position_hz in (("master", 1, 20.0), ("follower_2", 2, 10.0), ("follower_3", 3, 10.0)):
+        rates = _tlog_rates_hz(folder / f"{log}.tlog", sysid)
+        assert rates["GLOBAL_POSITION_INT"] == pytest.approx(position_hz, rel=0.1), log
+        assert rates["ATTITUDE"] == pytest.approx(position_hz, rel=0.1), log
+        assert rates["SYS_STATUS"] == pytest.approx(2.0, rel=0.1), log
+        assert not {"LOCAL_POSITION_NED", "VFR_HUD", "MISSION_CURRENT"} & set(rates), log
     assert processes_mentioning(str(tmp_path)) == []
     assert "RMS" in proc.stdout
 

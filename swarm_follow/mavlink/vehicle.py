@@ -34,7 +34,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from collections.abc import AsyncIterator, Sequence
+from collections.abc import AsyncIterator, Mapping, Sequence
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -181,13 +181,34 @@ class Vehicle(GuidedTargets):
                 ts, tc, mavlink.MAV_DATA_STREAM_ALL, stream_rate_hz, 1
             )
         )
+        return await self._set_message_intervals(
+            {name: min(rate_hz, 1.0) if name == "HOME_POSITION" else rate_hz for name in STREAM_MESSAGES}
+        )
+
+    async def request_messages(self, rates_hz: Mapping[str, float]) -> dict[str, str]:
+        """Ask for these messages at these rates and for no others: every stream group is stopped first
+        (REQUEST_DATA_STREAM, all streams, stop; ArduPilot then sends none of the groups' messages,
+        ``GCS_MAVLINK::handle_request_data_stream`` in libraries/GCS_MAVLink/GCS_Param.cpp), then each message
+        gets its interval (MAV_CMD_SET_MESSAGE_INTERVAL). HEARTBEAT and STATUSTEXT come regardless.
+
+        Returns each message's MAV_RESULT name (or ``"no answer"``); an unsupported message does not raise, a
+        lost link does."""
+        for name, rate_hz in rates_hz.items():
+            if not hasattr(mavlink, f"MAVLINK_MSG_ID_{name}"):
+                raise ValueError(f"unknown MAVLink message {name!r}")
+            if not (math.isfinite(rate_hz) and rate_hz > 0):
+                raise ValueError(f"{name}: rate must be a positive number of Hz, got {rate_hz!r}")
+        ts, tc = await self.link.wait_target(10.0)
+        self.link.send(mavlink.MAVLink_request_data_stream_message(ts, tc, mavlink.MAV_DATA_STREAM_ALL, 0, 0))
+        return await self._set_message_intervals(rates_hz)
+
+    async def _set_message_intervals(self, rates_hz: Mapping[str, float]) -> dict[str, str]:
         results: dict[str, str] = {}
-        for name in STREAM_MESSAGES:
-            msg_rate_hz = min(rate_hz, 1.0) if name == "HOME_POSITION" else rate_hz
+        for name, rate_hz in rates_hz.items():
             msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
             try:
                 result = await self.link.command_long(
-                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / msg_rate_hz, retries=2, timeout_s=0.5
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, retries=2, timeout_s=0.5
                 )
                 results[name] = result_name(result)
             except CommandTimeout:

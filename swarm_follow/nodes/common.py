@@ -22,12 +22,18 @@ from swarm_follow.freshness import NodeFreshness
 log = logging.getLogger("swarm_follow.node")
 
 TELEMETRY_RATE_HZ = 20.0
-"""Rate at which nodes ask their flight controller for position and attitude telemetry."""
+"""Rate at which a node asks its flight controller for position and attitude telemetry unless it says
+otherwise: the master's (twice its default broadcast rate); a follower asks at its control rate."""
 
 SLOW_TELEMETRY_RATE_HZ = 2.0
-"""Rate of everything else (status, GPS, EKF, battery, home): enough for readiness and health."""
+"""Rate of everything else a node reads (status, GPS, EKF, battery, GPS time): enough for readiness and
+health. HOME_POSITION comes at 1 Hz."""
 
 FAST_MESSAGES = ("GLOBAL_POSITION_INT", "ATTITUDE")
+
+SLOW_MESSAGES = ("SYS_STATUS", "GPS_RAW_INT", "EKF_STATUS_REPORT", "BATTERY_STATUS", "SYSTEM_TIME")
+"""The slow messages a node reads: readiness (SYS_STATUS, GPS_RAW_INT, EKF_STATUS_REPORT), the battery
+(BATTERY_STATUS), the GPS time its replay-protection stamps start from (SYSTEM_TIME)."""
 
 
 class LogSink(Protocol):
@@ -264,16 +270,23 @@ async def brake_safely(vehicle: Any, timeout_s: float = 2.0) -> None:
         log.info("vehicle %s braking", vehicle.system_id)
 
 
+def telemetry_rates_hz(fast_hz: float = TELEMETRY_RATE_HZ) -> dict[str, float]:
+    """What a node asks its flight controller for, message by message: :data:`FAST_MESSAGES` at ``fast_hz``,
+    :data:`SLOW_MESSAGES` at :data:`SLOW_TELEMETRY_RATE_HZ` and HOME_POSITION at 1 Hz."""
+    rates = dict.fromkeys(FAST_MESSAGES, fast_hz)
+    rates.update(dict.fromkeys(SLOW_MESSAGES, SLOW_TELEMETRY_RATE_HZ))
+    rates["HOME_POSITION"] = 1.0
+    return rates
+
+
 async def request_telemetry(vehicle: Any, fast_hz: float = TELEMETRY_RATE_HZ) -> None:
-    """Ask for position and attitude at ``fast_hz`` and the rest at :data:`SLOW_TELEMETRY_RATE_HZ`.
+    """Ask for the messages a node reads, each at its own rate (:func:`telemetry_rates_hz`), and no others.
 
-    ArduCopter streams nothing on a new link until asked (its MAVn_* stream rates default to 0); per-message intervals
-    (MAV_CMD_SET_MESSAGE_INTERVAL) override the stream groups that REQUEST_DATA_STREAM sets.
+    ArduCopter streams nothing on a new link until asked (its MAVn_* stream rates default to 0). A node asks
+    message by message (MAV_CMD_SET_MESSAGE_INTERVAL), not by stream group (REQUEST_DATA_STREAM): a group
+    brings messages nobody on the node reads, which its link carries and it decodes all the same.
     """
-
-    await vehicle.request_streams(SLOW_TELEMETRY_RATE_HZ)
-    for name in FAST_MESSAGES:
-        await request_message(vehicle, name, fast_hz)
+    await vehicle.request_messages(telemetry_rates_hz(fast_hz))
 
 
 async def request_message(vehicle: Any, name: str, rate_hz: float) -> None:
@@ -296,11 +309,13 @@ async def take_off(
     ready_timeout_s: float,
     tolerance_m: float,
     arm: bool = True,
+    telemetry_hz: float = TELEMETRY_RATE_HZ,
 ) -> None:
-    """Every node's start: ask for telemetry, wait for the EKF/GPS (``ready_timeout_s`` of node time), GUIDED,
-    then (``arm``) arm, take off and climb to ``altitude_m`` within ``tolerance_m`` (at most
-    max(60 s, 4 s a metre)). ``arm=False``: the vehicle is already flying, only GUIDED is set."""
-    await request_telemetry(vehicle)
+    """Every node's start: ask for telemetry (position and attitude at ``telemetry_hz``), wait for the EKF/GPS
+    (``ready_timeout_s`` of node time), GUIDED, then (``arm``) arm, take off and climb to ``altitude_m``
+    within ``tolerance_m`` (at most max(60 s, 4 s a metre)). ``arm=False``: the vehicle is already flying,
+    only GUIDED is set."""
+    await request_telemetry(vehicle, telemetry_hz)
     await vehicle.wait_ready(timeout_s=clock.to_loop_s(ready_timeout_s))
     await vehicle.set_mode("GUIDED")
     if not arm:

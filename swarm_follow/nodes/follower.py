@@ -140,12 +140,17 @@ class FollowerNode(NodeRuntime):
         self._last_cmd_vel: np.ndarray | None = None
         self._last_cmd_s: float | None = None
         self._next_publish_s = -math.inf
+        self._last_published: bytes | None = None
+        """The datagram this node broadcast last: heard back (a broadcast reaches its sender too), it is
+        dropped before decoding, as the decoded copy of any own packet would be."""
 
     # ------------------------------------------------------------------ packets
     def handle_datagram(self, data: bytes, now_s: float) -> wire.StatePacket | None:
         """Validate one received datagram and feed the estimator; the master packet it accepted, else None.
         Never raises on bad input."""
         self.stats.packets_received += 1
+        if data == self._last_published:
+            return None
         try:
             packet = wire.decode(data, self.io.key)
         except wire.WireError as exc:
@@ -279,7 +284,11 @@ class FollowerNode(NodeRuntime):
         """Take off (or, ``takeoff=False``, only GUIDED), prepare the strategy, fly its ticks until disarmed."""
         cfg = self.config
         await self.take_off(
-            cfg.takeoff_alt_m, ready_timeout_s=cfg.ready_timeout_s, tolerance_m=1.5, arm=cfg.takeoff
+            cfg.takeoff_alt_m,
+            ready_timeout_s=cfg.ready_timeout_s,
+            tolerance_m=1.5,
+            arm=cfg.takeoff,
+            telemetry_hz=cfg.control_rate_hz,
         )
         await self.strategy.prepare(self)
         self.phase = "waiting"
@@ -550,7 +559,8 @@ class FollowerNode(NodeRuntime):
             rx_loss_pct=wire.RX_LOSS_UNKNOWN if loss is None else round(100.0 * loss),
             utc_us=self.io.node_freshness().next_stamp_us(),
         )
-        self.io.publisher.publish(wire.encode(packet, self.io.key))
+        self._last_published = wire.encode(packet, self.io.key)
+        self.io.publisher.publish(self._last_published)
 
     log_tick = write_log_row
     """One row of the follower log per tick (nothing without a log): :func:`swarm_follow.nodes.follower_log.write_log_row`."""

@@ -63,7 +63,9 @@ async def _run_node(role: str, options: ProcessOptions, config: MasterConfig | F
     try:
         async with contextlib.AsyncExitStack() as stack:
             try:
-                vehicle = await stack.enter_async_context(Vehicle.connect(options.connect))
+                vehicle = await stack.enter_async_context(
+                    Vehicle.connect(options.connect, stream_rate_hz=None)
+                )
                 await vehicle.wait_heartbeat(timeout_s=clock.to_loop_s(30.0))
             except (OSError, TimeoutError) as exc:  # ConnectionError is an OSError
                 raise NodeStartError(f"--connect {options.connect}: {exc or 'no heartbeat'}") from None

@@ -24,7 +24,15 @@ from collections.abc import Awaitable, Callable, Coroutine, Sequence
 from typing import Any
 
 from swarm_follow.core.geo import LocalFrame
-from swarm_follow.nodes.common import NodeIO, OwnFix, brake_safely, own_fix, sysid_of, take_off
+from swarm_follow.nodes.common import (
+    TELEMETRY_RATE_HZ,
+    NodeIO,
+    OwnFix,
+    brake_safely,
+    own_fix,
+    sysid_of,
+    take_off,
+)
 
 LANDED_PHASES = ("landing", "landed")
 """Phases in which the vehicle is coming down (or down) by itself: the shutdown path leaves it so."""
@@ -53,9 +61,16 @@ class NodeRuntime:
         return own_fix(self.io.vehicle, self.frame, self.io.clock)
 
     async def take_off(
-        self, altitude_m: float, *, ready_timeout_s: float, tolerance_m: float, arm: bool = True
+        self,
+        altitude_m: float,
+        *,
+        ready_timeout_s: float,
+        tolerance_m: float,
+        arm: bool = True,
+        telemetry_hz: float = TELEMETRY_RATE_HZ,
     ) -> None:
-        """Phase ``takeoff``: :func:`swarm_follow.nodes.common.take_off` (``arm=False``: only GUIDED)."""
+        """Phase ``takeoff``: :func:`swarm_follow.nodes.common.take_off` (``arm=False``: only GUIDED), with
+        position and attitude asked for at ``telemetry_hz``."""
         self.phase = "takeoff"
         await take_off(
             self.io.vehicle,
@@ -64,6 +79,7 @@ class NodeRuntime:
             ready_timeout_s=ready_timeout_s,
             tolerance_m=tolerance_m,
             arm=arm,
+            telemetry_hz=telemetry_hz,
         )
 
     async def start_landing(self, action: str) -> None:

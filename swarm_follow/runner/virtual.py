@@ -146,7 +146,7 @@ async def fly_virtual_async(
         world.record_truth(lambda **row: truth_rows.append(row), loop.time)
 
     async def fly(name: str, index: int) -> None:
-        async with Vehicle.connect(world.connect(index)) as vehicle:
+        async with Vehicle.connect(world.connect(index), stream_rate_hz=None) as vehicle:
             await vehicle.wait_heartbeat(timeout_s=10.0)
             io = NodeIO(
                 vehicle=vehicle,

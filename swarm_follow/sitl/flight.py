@@ -50,7 +50,9 @@ async def fly_swarm(
         publisher = transport.UdpPublisher(settings.broadcast)
         subscriber = transport.UdpSubscriber(settings.broadcast)
         try:
-            async with Vehicle.connect(connections[index], connect_timeout_s=10.0) as vehicle:
+            async with Vehicle.connect(
+                connections[index], connect_timeout_s=10.0, stream_rate_hz=None
+            ) as vehicle:
                 io = NodeIO(
                     vehicle=vehicle,
                     publisher=publisher,
