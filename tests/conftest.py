@@ -50,6 +50,7 @@ def _sitl_binary_or_reason() -> tuple[Path | None, str]:
 REAL_TIME_GROUPS = {
     "test_sitl.py": "sitl",
     "test_sitl_flight.py": "sitl",
+    "test_node_telemetry.py": "sitl",
     "test_process_faults.py": "node_processes",
     "test_run_e2e.py": "node_processes",
 }
