@@ -115,8 +115,9 @@ def test_run_linear_two_followers(tmp_path: Path) -> None:
         assert (folder / "logs" / f"{log}.log").exists()
     # Each node got what it asked its autopilot for, and nothing else: position at 20 Hz on the master and at
     # the control rate (10 Hz) on a follower, none of the stream groups' messages nobody reads.
+    speedup = float(summary["settings"]["speedup"])  # the tlogs are stamped in wall time
     for log, sysid, position_hz in (("master", 1, 20.0), ("follower_2", 2, 10.0), ("follower_3", 3, 10.0)):
-        rates = _tlog_rates_hz(folder / f"{log}.tlog", sysid)
+        rates = {name: hz / speedup for name, hz in _tlog_rates_hz(folder / f"{log}.tlog", sysid).items()}
         assert rates["GLOBAL_POSITION_INT"] == pytest.approx(position_hz, rel=0.1), log
         assert rates["ATTITUDE"] == pytest.approx(position_hz, rel=0.1), log
         assert rates["SYS_STATUS"] == pytest.approx(2.0, rel=0.1), log
@@ -166,10 +167,16 @@ def test_a_follower_node_that_dies_is_marked_in_the_summary(tmp_path: Path) -> N
     connect = f"tcp:127.0.0.1:{base_port + 20}"
 
     def follower_3_mid_flight(_run_pid: int) -> int | None:
+        # Killed once its own log (as flushed: a killed node loses the rows it had not flushed) reaches a
+        # second into the master's mission: mid-flight.
         logs = list(runs.glob("*/follower_3.csv"))
-        masters = list(runs.glob("*/master.csv"))  # killed once the mission is under way: mid-flight
-        if (logs and logs[0].stat().st_size > 200 and (pd.read_csv(logs[0])["phase"] == "following").any()
-                and masters and (pd.read_csv(masters[0])["phase"] == "mission").any()):  # fmt: skip
+        masters = list(runs.glob("*/master.csv"))
+        if not (logs and masters and logs[0].stat().st_size > 200):
+            return None
+        master = pd.read_csv(masters[0])
+        mission_t_s = master.loc[master["phase"] == "mission", "t_s"]
+        follower = pd.read_csv(logs[0])
+        if len(mission_t_s) and follower["t_s"].max() > mission_t_s.min() + 1.0:
             return next(pid for pid, argv in _command_lines() if connect in argv and "follower" in argv)
         return None
 
