@@ -269,7 +269,8 @@ LATENESS_MARGIN_S = 0.010
 
 def scale_checks(table: pd.DataFrame) -> list[Check]:
     """Issue 17's real-time targets from a ``bench --scale`` table: CPU per follower in flight (the worst
-    run's mean over its followers; over its life for a table without in-flight figures), p99 tick lateness with 50 followers against the bare loop measured in that run,
+    run's mean over its followers; over its life for a table without in-flight figures), p99 tick lateness
+    with 50 followers against the bare loop measured in that run,
     and the follower's resident memory and start-up time (measured, no target)."""
     checks: list[Check] = []
     ok = table[table["status"].astype(str).eq("ok")] if "status" in table else table
