@@ -20,8 +20,17 @@ import selectors
 from collections.abc import Callable, Coroutine
 from typing import Any, ParamSpec, TypeVar
 
+from swarm_follow.gcpolicy import fewer_collections
+
 T = TypeVar("T")
 P = ParamSpec("P")
+
+
+_SELF_PIPE_POLL_EVERY = 64
+"""With only the loop's own wake-up pipe registered, the pipe is polled on one pass of the loop in this many;
+any other descriptor is polled on every pass. The pipe carries signals (``add_signal_handler``: Ctrl-C on a
+virtual flight), which then arrive a few simulated milliseconds later, microseconds of wall time; a
+``call_soon_threadsafe`` callback runs on the next pass either way (the pipe only wakes a blocked loop)."""
 
 
 class _VirtualSelector(selectors.DefaultSelector):
@@ -30,11 +39,14 @@ class _VirtualSelector(selectors.DefaultSelector):
     def __init__(self) -> None:
         super().__init__()
         self.now_s = 0.0
+        self._passes = 0
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        events = super().select(0)
-        if events:
-            return events
+        self._passes += 1
+        if timeout is None or len(self.get_map()) > 1 or self._passes % _SELF_PIPE_POLL_EVERY == 0:
+            events = super().select(0)
+            if events:
+                return events
         if timeout is None:
             # Nothing scheduled and nothing ready: with only virtual I/O this is a deadlock; poll real fds.
             return super().select(0.05)
@@ -57,11 +69,13 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
 
 def run_virtual(coro: Coroutine[Any, Any, T]) -> T:
-    """Run ``coro`` to completion on a fresh :class:`VirtualTimeLoop` and close the loop."""
+    """Run ``coro`` to completion on a fresh :class:`VirtualTimeLoop` (with
+    :func:`~swarm_follow.gcpolicy.fewer_collections`) and close the loop."""
     loop = VirtualTimeLoop()
     try:
         asyncio.set_event_loop(loop)
-        return loop.run_until_complete(coro)
+        with fewer_collections():
+            return loop.run_until_complete(coro)
     finally:
         try:
             pending = [t for t in asyncio.all_tasks(loop) if not t.done()]

@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from swarm_follow.mavlink import mission, params
+from swarm_follow.mavlink.codec import FastMAVLink
 from swarm_follow.mavlink.connection import ByteStream, ConnectionClosed, StreamFile
 from swarm_follow.mavlink.errors import (
     CommandRefused,
@@ -95,9 +96,7 @@ class MavlinkLink:
             raise ValueError(f"target_system must be 1..255, got {target_system}")
         self.stream = stream
         """The byte stream under the link."""
-        self._mav = mavlink.MAVLink(
-            StreamFile(stream), srcSystem=source_system, srcComponent=source_component
-        )
+        self._mav = FastMAVLink(StreamFile(stream), srcSystem=source_system, srcComponent=source_component)
         self._frames = FrameDecoder(self._mav)
         self.source_system = source_system
         """Our system id (255: a GCS)."""
@@ -184,6 +183,7 @@ class MavlinkLink:
         self._target_found.set()  # wake waiters; they check `closed`
 
     async def _receive_loop(self) -> None:
+        now = asyncio.get_running_loop().time
         while True:
             try:
                 data = await self.stream.read()
@@ -192,7 +192,7 @@ class MavlinkLink:
             self.bytes_received += len(data)
             for msg in self._frames.feed(data):
                 self.packets_received += 1
-                self._dispatch(msg)
+                self._dispatch(msg, now())
 
     async def _heartbeat_loop(self, period_s: float) -> None:
         loop = asyncio.get_running_loop()
@@ -213,7 +213,7 @@ class MavlinkLink:
             await asyncio.sleep(next_s - now_s)
 
     # -------------------------------------------------------------------------------------------- receive
-    def _dispatch(self, msg: MAVLinkMessage) -> None:
+    def _dispatch(self, msg: MAVLinkMessage, received_s: float) -> None:
         for raw in list(self._raw_handlers):
             self._call(raw, msg)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -233,7 +233,7 @@ class MavlinkLink:
         if src != (self.target_system, self.target_component):
             self.packets_ignored += 1
             return
-        self._last[msg_type] = Received(msg, self._loop_time())
+        self._last[msg_type] = Received(msg, received_s)
         for handler in list(self._handlers.get(msg_type, ())):
             self._call(handler, msg)
         for sub in list(self._subscriptions.get(msg_type, ())):

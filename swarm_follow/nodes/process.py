@@ -19,6 +19,7 @@ from pathlib import Path
 from swarm_follow import tlog, transport
 from swarm_follow.clock import Clock
 from swarm_follow.freshness import FreshnessError, NodeFreshness, state_path
+from swarm_follow.gcpolicy import fewer_collections
 from swarm_follow.mavlink.vehicle import Vehicle
 from swarm_follow.nodes.common import NodeIO, sysid_of
 from swarm_follow.nodes.follower import FollowerConfig, FollowerNode
@@ -134,7 +135,8 @@ def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | 
     for signum in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(signum, _stop, signum)
     try:
-        return loop.run_until_complete(main)
+        with fewer_collections():
+            return loop.run_until_complete(main)
     except NodeStartError as exc:
         print(f"swarm-follow: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

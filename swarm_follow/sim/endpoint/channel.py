@@ -12,6 +12,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from swarm_follow.mavlink.codec import FastMAVLink
 from swarm_follow.mavlink.connection import ByteStream, StreamFile
 from swarm_follow.sim.copter import SimCopter
 
@@ -33,7 +34,7 @@ class Channel:
     def __init__(self, copter: SimCopter, stream: ByteStream) -> None:
         self.copter = copter
         self.stream = stream
-        self.mav = mavlink2.MAVLink(StreamFile(stream), srcSystem=copter.sysid, srcComponent=1)
+        self.mav = FastMAVLink(StreamFile(stream), srcSystem=copter.sysid, srcComponent=1)
         self.mav.robust_parsing = True
         self._intervals_s: dict[str, float] = {}  # message name → interval (s); absent/0 = off
         self._next_due_s: dict[str, float] = {}
