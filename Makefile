@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test test-slow lint typecheck bench clean
+.PHONY: install run test test-slow coverage lint typecheck bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -m slow tests
+
+# The default run's line coverage of swarm_follow, node processes included ([tool.coverage] in pyproject.toml).
+coverage: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow" -n $(TEST_WORKERS) --dist loadgroup --cov --cov-report=term tests
 
 lint: $(STAMP)
 	$(BIN)/ruff check swarm_follow tests
