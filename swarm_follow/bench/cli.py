@@ -96,7 +96,7 @@ def parser() -> argparse.ArgumentParser:
         "--seed", metavar="N", type=int, default=0, help="Seed of the network model (default: %(default)s)."
     )
     p.add_argument("--backend", metavar="NAME", default="embedded",
-                   help="embedded, or ardupilot (SITL; real time) (default: %(default)s).")  # fmt: skip
+                   help="embedded, or ardupilot (SITL; real time; the --scale runs too) (default: %(default)s).")  # fmt: skip
     p.add_argument("--faults", action=flag, default=False,
                    help="The fault-injection table instead of the matrix.")  # fmt: skip
     p.add_argument("--executor", metavar="NAME", default="local",

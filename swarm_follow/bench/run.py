@@ -191,6 +191,9 @@ def run_bench(
     ``executor``/``address``: where the virtual-time flights run (:mod:`swarm_follow.executors`: a local
     pool of ``workers`` processes, or Ray)."""
     out = Path(out_dir)
+    if backend not in ("embedded", "ardupilot"):
+        print(f"bench: --backend must be embedded or ardupilot, got {backend!r}", file=sys.stderr)
+        return 2
     try:
         if scale:
             mission = (matrix.get("missions") or [REFERENCE_MISSION])[0]
@@ -205,6 +208,7 @@ def run_bench(
                 period_s=period,
                 out_dir=out,
                 seed=seed,
+                backend=backend,
             )
             return 0 if all(r.get("status") == "ok" for r in results) else 1
         specs = build_matrix(seed=seed, **matrix)
@@ -227,9 +231,6 @@ def run_bench(
     )
     done: list[FlightOutcome] = list(previous.values())
     flyer: Callable[[FlightSpec], FlightOutcome] = fly_spec
-    if backend not in ("embedded", "ardupilot"):
-        print(f"bench: --backend must be embedded or ardupilot, got {backend!r}", file=sys.stderr)
-        return 2
     if realtime or backend == "ardupilot":
         flyer = RealtimeFlyer(out / "runs", backend)
         workers = 1

@@ -374,8 +374,11 @@ def run_scale(
     period_s: float = FINE_PERIOD_S,
     out_dir: Path = Path("runs/bench"),
     seed: int = 0,
+    backend: str = "embedded",
 ) -> list[dict[str, Any]]:
-    """Real-time scale runs (docs/design/bench.md); writes ``scale.csv`` and ``scale.md`` into ``out_dir``."""
+    """Real-time scale runs (docs/design/bench.md); writes ``scale.csv`` and ``scale.md`` into ``out_dir``.
+    ``backend``: the embedded simulator, or ArduPilot SITL (``ardupilot``: one ``arducopter`` per vehicle,
+    whose own CPU is not sampled)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     track = missions.load_mission(missions.find_mission(mission))
@@ -398,11 +401,17 @@ def run_scale(
             seed=seed,
             base_port=REALTIME_BASE_PORT,
             broadcast=REALTIME_BROADCAST,
+            backend=backend,
         )
         settings.validate()
         started_s = time.perf_counter()
         realtime = runner.RealtimeRun(settings)
-        row: dict[str, Any] = {"followers": int(n), "run_dir": str(realtime.folder.directory), **startup}
+        row: dict[str, Any] = {
+            "followers": int(n),
+            "backend": backend,
+            "run_dir": str(realtime.folder.directory),
+            **startup,
+        }
         try:
             code = asyncio.run(_scale_one(realtime, duration_s))
             row["status"] = "ok" if code == 0 else f"exit {code}"
@@ -435,7 +444,7 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
     target = row.get("p99_tick_lateness_s", math.nan)
     met = "met" if isinstance(target, float) and target <= 0.020 else "not met"
     return (
-        f"{row['followers']:>3} followers: p99 tick lateness {ms('p99_tick_lateness_s')} ({met}, target ≤ 20 ms; "
+        f"{row['followers']:>3} followers ({row.get('backend', 'embedded')}): p99 tick lateness {ms('p99_tick_lateness_s')} ({met}, target ≤ 20 ms; "
         f"bare 10 ms loop p99 {ms('baseline_p99_lateness_s')}), p99 packet age {ms('p99_master_age_s')}, "
         f"CPU per follower {pct('cpu_follower_steady_mean')} in flight, {pct('cpu_follower_mean')} over its "
         f"life (max {pct('cpu_follower_max')}), simulator "
@@ -446,6 +455,7 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
 def scale_markdown(table: pd.DataFrame, checks: Sequence[Check] = ()) -> str:
     cols = (
         ("followers", "followers", "d"),
+        ("backend", "backend", "s"),
         ("p99_tick_lateness_s", "p99 tick lateness s", ".4f"),
         ("max_tick_lateness_s", "max tick lateness s", ".3f"),
         ("baseline_p99_lateness_s", "bare loop p99 s", ".4f"),

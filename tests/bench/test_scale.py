@@ -223,3 +223,21 @@ async def test_bare_sleep_loop_writes_its_lateness(tmp_path: Path) -> None:
     values = pd.read_csv(path)["lateness_s"].to_numpy(float)
     assert 10 <= values.size <= 31 and np.all(values >= 0.0)
     await asyncio.sleep(0)
+
+
+def test_scale_runs_refuse_an_unknown_backend_before_flying(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from swarm_follow.bench.run import run_bench
+
+    assert run_bench(scale=True, scale_counts=[1], backend="gazebo", out_dir=tmp_path / "bench") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["bench: --backend must be embedded or ardupilot, got 'gazebo'"]
+    assert not (tmp_path / "bench").exists()
+
+
+def test_the_scale_table_names_its_backend() -> None:
+    table = _scale_table().assign(backend=["embedded", "ardupilot"])
+    text = bench.scale_markdown(table)
+    assert "| followers | backend |" in text and "| 50 | ardupilot |" in text
+    assert "(ardupilot)" in bench.format_scale_row(table.iloc[1].to_dict())
