@@ -49,6 +49,35 @@ class StreamFile:
         self.stream.write(bytes(data))
 
 
+class BufferedStreamFile(StreamFile):
+    """A :class:`StreamFile` that keeps the packets written to it until :meth:`flush`, which writes them to
+    the stream in chunks of whole packets of at most :attr:`max_chunk_bytes` (as an autopilot's serial
+    buffer goes out between two flushes): what one step of the embedded simulator sends reaches its client
+    in one read, and a UDP datagram stays under an Ethernet MTU."""
+
+    max_chunk_bytes = 1400
+
+    def __init__(self, stream: ByteStream) -> None:
+        super().__init__(stream)
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
+
+    def write(self, data: bytes) -> None:
+        if self._pending_bytes + len(data) > self.max_chunk_bytes:
+            self.flush()
+        self._pending.append(bytes(data))
+        self._pending_bytes += len(data)
+
+    def flush(self) -> None:
+        """Write what is pending, if anything."""
+        pending = self._pending
+        if pending:
+            data = pending[0] if len(pending) == 1 else b"".join(pending)
+            pending.clear()
+            self._pending_bytes = 0
+            self.stream.write(data)
+
+
 class _QueuedStream:
     """The receiving half the in-memory, UDP and serial streams share: received chunks are queued until
     read, and one reader waits on a future woken by each arrival and by ``close``."""

@@ -598,3 +598,66 @@ def test_extended_sys_state_reports_landing_only_in_the_final_descent() -> None:
         assert gcs.of_type("EXTENDED_SYS_STATE")[-1].landed_state == M.MAV_LANDED_STATE_LANDING
 
     fly(scenario)
+
+
+def test_what_one_physics_step_sends_arrives_in_one_chunk_of_at_most_1400_bytes() -> None:
+    """The endpoint writes a step's messages (and its answers to one read) as one chunk of whole packets, as
+    an autopilot's serial buffer goes out: a client wakes once per step, not once per message, and a
+    datagram of a UDP link stays under an Ethernet MTU."""
+    from swarm_follow.mavlink.framing import FrameDecoder
+
+    world = SimWorld(SimConfig())
+    chunks: list[tuple[float, list[str], int]] = []
+    param_counts: list[int] = []
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        runner = asyncio.create_task(world.run())
+        client = world.connect(0)
+        frames = FrameDecoder(M.MAVLink(None))
+        mav = M.MAVLink(_Sink(client), srcSystem=255, srcComponent=190)
+
+        async def read() -> None:
+            while True:
+                data = await client.read()
+                msgs = list(frames.feed(data))
+                chunks.append((loop.time(), [m.get_type() for m in msgs], len(data)))
+                param_counts.extend(m.param_count for m in msgs if m.get_type() == "PARAM_VALUE")
+
+        reader = asyncio.create_task(read())
+        try:
+            await asyncio.sleep(1.0)
+            for msg_id in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE):
+                mav.send(
+                    M.MAVLink_command_long_message(
+                        1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e5, 0, 0, 0, 0, 0
+                    )
+                )
+            await asyncio.sleep(5.0)
+            asked_s = loop.time()
+            mav.send(M.MAVLink_param_request_list_message(1, 1))
+            await asyncio.sleep(1.0)
+        finally:
+            reader.cancel()
+            runner.cancel()
+            await asyncio.gather(reader, runner, return_exceptions=True)
+        params = [c for c in chunks if "PARAM_VALUE" in c[1]]
+        assert {t for t, _, _ in params} == {asked_s}  # the whole list answers the one read, at once
+        assert len(params) > 1  # in several chunks
+        assert sum(names.count("PARAM_VALUE") for _, names, _ in params) == param_counts[0] > 40
+
+    run_virtual(main())
+    streaming = [(t, names) for t, names, _ in chunks if "GLOBAL_POSITION_INT" in names and t < 6.0]
+    assert 45 <= len(streaming) <= 52  # 10 Hz for about 5 s
+    assert all(names.count("GLOBAL_POSITION_INT") == 1 and "ATTITUDE" in names for _, names in streaming)
+    assert len({t for t, _ in streaming}) == len(streaming)  # one chunk per step
+    acks = [names for _, names, _ in chunks if "COMMAND_ACK" in names]
+    assert acks and all(size <= 1400 for _, _, size in chunks)
+
+
+class _Sink:
+    def __init__(self, stream: Any) -> None:
+        self.stream = stream
+
+    def write(self, data: bytes) -> None:
+        self.stream.write(bytes(data))

@@ -13,7 +13,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from swarm_follow.mavlink.codec import FastMAVLink
-from swarm_follow.mavlink.connection import ByteStream, StreamFile
+from swarm_follow.mavlink.connection import BufferedStreamFile, ByteStream
 from swarm_follow.sim.copter import SimCopter
 
 log = logging.getLogger(__name__)
@@ -34,7 +34,8 @@ class Channel:
     def __init__(self, copter: SimCopter, stream: ByteStream) -> None:
         self.copter = copter
         self.stream = stream
-        self.mav = FastMAVLink(StreamFile(stream), srcSystem=copter.sysid, srcComponent=1)
+        self._out = BufferedStreamFile(stream)
+        self.mav = FastMAVLink(self._out, srcSystem=copter.sysid, srcComponent=1)
         self.mav.robust_parsing = True
         self._intervals_s: dict[str, float] = {}  # message name → interval (s); absent/0 = off
         self._next_due_s: dict[str, float] = {}
@@ -44,7 +45,14 @@ class Channel:
         self.closed = False
         self._send_builders: dict[str, Callable[[], Any]] = {}
 
+    def flush(self) -> None:
+        """Write what was sent since the last flush to the client as one chunk (each physics step's tick and
+        each batch of received bytes ends with one)."""
+        if not self.stream.closed:
+            self._out.flush()
+
     def send(self, msg: Any) -> None:
+        """Encode ``msg`` for the client; it goes out at the next :meth:`flush`."""
         if self.closed or self.stream.closed:
             return
         self.mav.srcSystem = self.copter.sysid

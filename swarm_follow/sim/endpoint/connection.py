@@ -84,6 +84,7 @@ class MavlinkEndpoint(Commands, ParamProtocol, MissionProtocol):
     def close(self) -> None:
         if self.closed:
             return
+        self.flush()  # what this tick sent still goes out
         self.closed = True
         if self._on_copter_event in self.copter.listeners:
             self.copter.listeners.remove(self._on_copter_event)
@@ -103,6 +104,7 @@ class MavlinkEndpoint(Commands, ParamProtocol, MissionProtocol):
             return
         for msg in msgs:
             self.handle_message(msg)
+        self.flush()
 
     def handle_message(self, msg: Any) -> None:
         """Handle one decoded message; never raises."""
@@ -134,6 +136,7 @@ class MavlinkEndpoint(Commands, ParamProtocol, MissionProtocol):
             self._send_due_streams(now)
         if self._upload is not None:
             self._upload_tick(now)
+        self.flush()
 
     def _on_copter_event(self, event: CopterEvent) -> None:
         if isinstance(event, StatusText):
