@@ -97,3 +97,34 @@ async def test_a_node_gets_only_the_messages_it_reads_on_sitl(sitl_swarm: Any) -
         if name == "HOME_POSITION":  # only once ArduPilot has a home, which it may lack this early
             continue
         assert seen[name] == pytest.approx(5.0 * rate_hz, rel=0.3, abs=2), name
+
+
+def test_one_more_message_comes_beside_the_rest_and_a_refusal_is_a_result() -> None:
+    """``set_message_interval`` (the master's EXTENDED_SYS_STATE) adds a message without stopping the others;
+    a message the autopilot cannot send is a result, not an error; a bad request sends nothing."""
+
+    async def main() -> tuple[collections.Counter[str], str, str]:
+        world = SimWorld(SimConfig(n_vehicles=1, ready_delay_s=0.0))
+        sim = asyncio.create_task(world.run())
+        try:
+            async with Vehicle.connect(world.connect(0), stream_rate_hz=None) as vehicle:
+                await request_telemetry(vehicle)
+                accepted = await vehicle.set_message_interval("EXTENDED_SYS_STATE", 2.0)
+                refused = await vehicle.set_message_interval(
+                    "ADSB_VEHICLE", 2.0
+                )  # no builder in the simulator
+                sent = vehicle.link.packets_sent
+                with pytest.raises(ValueError, match="unknown MAVLink message 'NOPE'"):
+                    await vehicle.set_message_interval("NOPE", 1.0)
+                assert vehicle.link.packets_sent == sent
+                await asyncio.sleep(1.0)
+                return await _count_types(vehicle, 10.0), accepted, refused
+        finally:
+            sim.cancel()
+            await asyncio.gather(sim, return_exceptions=True)
+
+    seen, accepted, refused = run_virtual(main())
+    assert (accepted, refused) == ("MAV_RESULT_ACCEPTED", "MAV_RESULT_FAILED")
+    assert seen["EXTENDED_SYS_STATE"] == pytest.approx(20, abs=1)
+    for name, rate_hz in telemetry_rates_hz().items():
+        assert seen[name] == pytest.approx(10.0 * rate_hz, abs=1), name

@@ -193,7 +193,7 @@ class Vehicle(GuidedTargets):
 
         Returns each message's MAV_RESULT name (or ``"no answer"``); an unsupported message does not raise, a
         lost link does."""
-        for name, rate_hz in rates_hz.items():
+        for name, rate_hz in rates_hz.items():  # all checked before anything is sent
             if not hasattr(mavlink, f"MAVLINK_MSG_ID_{name}"):
                 raise ValueError(f"unknown MAVLink message {name!r}")
             if not (math.isfinite(rate_hz) and rate_hz > 0):
@@ -202,10 +202,19 @@ class Vehicle(GuidedTargets):
         self.link.send(mavlink.MAVLink_request_data_stream_message(ts, tc, mavlink.MAV_DATA_STREAM_ALL, 0, 0))
         return await self._set_message_intervals(rates_hz)
 
+    async def set_message_interval(self, name: str, rate_hz: float) -> str:
+        """Ask for one message at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL), beside whatever else comes.
+        Returns the MAV_RESULT name, or ``"no answer"``; a refusal does not raise, a lost link does."""
+        return (await self._set_message_intervals({name: rate_hz}))[name]
+
     async def _set_message_intervals(self, rates_hz: Mapping[str, float]) -> dict[str, str]:
         results: dict[str, str] = {}
         for name, rate_hz in rates_hz.items():
-            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
+            if msg_id is None:
+                raise ValueError(f"unknown MAVLink message {name!r}")
+            if not (math.isfinite(rate_hz) and rate_hz > 0):
+                raise ValueError(f"{name}: rate must be a positive number of Hz, got {rate_hz!r}")
             try:
                 result = await self.link.command_long(
                     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, retries=2, timeout_s=0.5

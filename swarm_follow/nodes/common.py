@@ -290,15 +290,11 @@ async def request_telemetry(vehicle: Any, fast_hz: float = TELEMETRY_RATE_HZ) ->
 
 
 async def request_message(vehicle: Any, name: str, rate_hz: float) -> None:
-    """Ask for one message at ``rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL); an autopilot that refuses, or never
-    answers, is left as it is (the caller copes without the message)."""
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
-    msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
-    with contextlib.suppress(Exception):
-        await vehicle.link.command_long(
-            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, retries=2, timeout_s=0.5
-        )
+    """Ask for one message at ``rate_hz`` (``Vehicle.set_message_interval``); an autopilot that refuses, or
+    never answers, is left as it is (the caller copes without the message); a lost link raises."""
+    result = await vehicle.set_message_interval(name, rate_hz)
+    if result != "MAV_RESULT_ACCEPTED":
+        log.info("the autopilot did not take %s at %g Hz: %s", name, rate_hz, result)
 
 
 async def take_off(
