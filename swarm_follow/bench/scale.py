@@ -378,7 +378,7 @@ def run_scale(
 ) -> list[dict[str, Any]]:
     """Real-time scale runs (docs/design/bench.md); writes ``scale.csv`` and ``scale.md`` into ``out_dir``.
     ``backend``: the embedded simulator, or ArduPilot SITL (``ardupilot``: one ``arducopter`` per vehicle,
-    whose own CPU is not sampled)."""
+    whose own CPU is not sampled; the simulator column is then the launcher that supervises them)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     track = missions.load_mission(missions.find_mission(mission))
@@ -441,13 +441,15 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
         v = row.get(key, math.nan)
         return f"{100 * v:.1f} %" if isinstance(v, float) and math.isfinite(v) else "–"
 
+    # on SITL the sampled "simulator" process is the launcher that supervises the arducopter processes
+    simulator = "SITL launcher" if row.get("backend") == "ardupilot" else "simulator"
     target = row.get("p99_tick_lateness_s", math.nan)
     met = "met" if isinstance(target, float) and target <= 0.020 else "not met"
     return (
         f"{row['followers']:>3} followers ({row.get('backend', 'embedded')}): p99 tick lateness {ms('p99_tick_lateness_s')} ({met}, target ≤ 20 ms; "
         f"bare 10 ms loop p99 {ms('baseline_p99_lateness_s')}), p99 packet age {ms('p99_master_age_s')}, "
         f"CPU per follower {pct('cpu_follower_steady_mean')} in flight, {pct('cpu_follower_mean')} over its "
-        f"life (max {pct('cpu_follower_max')}), simulator "
+        f"life (max {pct('cpu_follower_max')}), {simulator} "
         f"{pct('cpu_simulator')}, master {pct('cpu_master')}; {row.get('status')}"
     )
 

@@ -240,4 +240,6 @@ def test_the_scale_table_names_its_backend() -> None:
     table = _scale_table().assign(backend=["embedded", "ardupilot"])
     text = bench.scale_markdown(table)
     assert "| followers | backend |" in text and "| 50 | ardupilot |" in text
-    assert "(ardupilot)" in bench.format_scale_row(table.iloc[1].to_dict())
+    line = bench.format_scale_row(table.iloc[1].to_dict())
+    assert "(ardupilot)" in line and "SITL launcher" in line and "simulator" not in line
+    assert "simulator" in bench.format_scale_row(table.iloc[0].to_dict())
