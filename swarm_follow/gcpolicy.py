@@ -2,8 +2,9 @@
 is frozen out of the collector's scans, and the youngest generation is collected every
 :data:`YOUNG_THRESHOLD` allocations instead of Python's default 700. A node allocates small short-lived
 objects (messages, samples, log rows) at a high rate and makes few reference cycles, so the default spends
-its time scanning survivors that are not garbage; nothing that is garbage stays uncollected longer than the
-next collection of its generation.
+its time scanning survivors that are not garbage. Garbage made in the block is collected as before, only
+less often; cyclic garbage already there when the block starts is frozen with the rest (no collection is
+forced first, which would cost a full scan per short flight) and freed after the block.
 
 Measured on this project's default virtual flight (1 follower, 188 s simulated): 3 % less CPU
 (``docs/bench/profile.md``).
