@@ -114,7 +114,9 @@ class FastMAVLink(mavlink.MAVLink):
 
     def send(self, mavmsg: Any, force_mavlink1: bool = False) -> None:
         flat = (
-            _flat(mavmsg.id) if _FAST_OK and not force_mavlink1 and not self.signing.sign_outgoing else None
+            _flat(getattr(mavmsg, "id", -1))
+            if _FAST_OK and not force_mavlink1 and not self.signing.sign_outgoing
+            else None
         )
         if flat is None or type(mavmsg) is not flat.cls:
             super().send(mavmsg, force_mavlink1=force_mavlink1)
