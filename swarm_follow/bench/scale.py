@@ -365,6 +365,35 @@ async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
     return code
 
 
+def scale_settings(
+    followers: int,
+    *,
+    mission: str = REFERENCE_MISSION,
+    controller: str = DEFAULT_LAW,
+    estimator: str = DEFAULT_ESTIMATOR,
+    period_s: float = FINE_PERIOD_S,
+    out_dir: Path = Path("runs/bench"),
+    seed: int = 0,
+    backend: str = "embedded",
+) -> runner.RunSettings:
+    """The real-time run of one scale size (validated): on loopback, logs under ``out_dir/scale_runs``."""
+    settings = runner.RunSettings(
+        followers=followers,
+        mission=mission,
+        controller=controller,
+        estimator=estimator,
+        period_s=period_s,
+        live=False,
+        log_root=Path(out_dir) / "scale_runs",
+        seed=seed,
+        base_port=REALTIME_BASE_PORT,
+        broadcast=REALTIME_BROADCAST,
+        backend=backend,
+    )
+    settings.validate()
+    return settings
+
+
 def run_scale(
     counts: Sequence[int] = SCALE_COUNTS,
     *,
@@ -390,25 +419,21 @@ def run_scale(
         f"{startup['startup_rss_mb']:.0f} MiB resident"
     )
     for n in counts:
-        settings = runner.RunSettings(
-            followers=int(n),
+        settings = scale_settings(
+            int(n),
             mission=mission,
             controller=controller,
             estimator=estimator,
             period_s=period_s,
-            live=False,
-            log_root=out_dir / "scale_runs",
+            out_dir=out_dir,
             seed=seed,
-            base_port=REALTIME_BASE_PORT,
-            broadcast=REALTIME_BROADCAST,
             backend=backend,
         )
-        settings.validate()
         started_s = time.perf_counter()
         realtime = runner.RealtimeRun(settings)
         row: dict[str, Any] = {
             "followers": int(n),
-            "backend": backend,
+            "backend": settings.backend,
             "run_dir": str(realtime.folder.directory),
             **startup,
         }

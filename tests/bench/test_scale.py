@@ -243,3 +243,12 @@ def test_the_scale_table_names_its_backend() -> None:
     line = bench.format_scale_row(table.iloc[1].to_dict())
     assert "(ardupilot)" in line and "SITL launcher" in line and "simulator" not in line
     assert "simulator" in bench.format_scale_row(table.iloc[0].to_dict())
+
+
+@pytest.mark.parametrize("backend", ["embedded", "ardupilot"])
+def test_a_scale_run_flies_on_the_backend_asked_for(tmp_path: Path, backend: str) -> None:
+    from swarm_follow.bench.scale import scale_settings
+
+    settings = scale_settings(5, out_dir=tmp_path, backend=backend)
+    assert (settings.backend, settings.followers) == (backend, 5)
+    assert settings.log_root == tmp_path / "scale_runs" and settings.broadcast.startswith("127.")
