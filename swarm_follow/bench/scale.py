@@ -366,17 +366,11 @@ async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
 
 
 def scale_settings(
-    followers: int,
-    *,
-    mission: str = REFERENCE_MISSION,
-    controller: str = DEFAULT_LAW,
-    estimator: str = DEFAULT_ESTIMATOR,
-    period_s: float = FINE_PERIOD_S,
-    out_dir: Path = Path("runs/bench"),
-    seed: int = 0,
-    backend: str = "embedded",
-) -> runner.RunSettings:
-    """The real-time run of one scale size (validated): on loopback, logs under ``out_dir/scale_runs``."""
+    followers: int, *, mission: str, controller: str, estimator: str, period_s: float, out_dir: Path, seed: int,
+    backend: str,
+) -> runner.RunSettings:  # fmt: skip
+    """The real-time run of one scale size (validated): on loopback, logs under ``out_dir/scale_runs``. The
+    defaults of the arguments are :func:`run_scale`'s."""
     settings = runner.RunSettings(
         followers=followers,
         mission=mission,

@@ -120,6 +120,15 @@ class NotReady(VehicleTimeout):
         """The readiness checks that had not passed."""
 
 
+def _check_message_rates(rates_hz: Mapping[str, float]) -> None:
+    """Refuse (ValueError) an unknown message name or a rate that is not a positive number of Hz."""
+    for name, rate_hz in rates_hz.items():
+        if not hasattr(mavlink, f"MAVLINK_MSG_ID_{name}"):
+            raise ValueError(f"unknown MAVLink message {name!r}")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"{name}: rate must be a positive number of Hz, got {rate_hz!r}")
+
+
 class Vehicle(GuidedTargets):
     """One ArduCopter (see the module docstring). Build with :meth:`connect`, or over a running link."""
 
@@ -193,11 +202,7 @@ class Vehicle(GuidedTargets):
 
         Returns each message's MAV_RESULT name (or ``"no answer"``); an unsupported message does not raise, a
         lost link does."""
-        for name, rate_hz in rates_hz.items():  # all checked before anything is sent
-            if not hasattr(mavlink, f"MAVLINK_MSG_ID_{name}"):
-                raise ValueError(f"unknown MAVLink message {name!r}")
-            if not (math.isfinite(rate_hz) and rate_hz > 0):
-                raise ValueError(f"{name}: rate must be a positive number of Hz, got {rate_hz!r}")
+        _check_message_rates(rates_hz)  # before anything is sent
         ts, tc = await self.link.wait_target(10.0)
         self.link.send(mavlink.MAVLink_request_data_stream_message(ts, tc, mavlink.MAV_DATA_STREAM_ALL, 0, 0))
         return await self._set_message_intervals(rates_hz)
@@ -208,13 +213,10 @@ class Vehicle(GuidedTargets):
         return (await self._set_message_intervals({name: rate_hz}))[name]
 
     async def _set_message_intervals(self, rates_hz: Mapping[str, float]) -> dict[str, str]:
+        _check_message_rates(rates_hz)
         results: dict[str, str] = {}
         for name, rate_hz in rates_hz.items():
-            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
-            if msg_id is None:
-                raise ValueError(f"unknown MAVLink message {name!r}")
-            if not (math.isfinite(rate_hz) and rate_hz > 0):
-                raise ValueError(f"{name}: rate must be a positive number of Hz, got {rate_hz!r}")
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
             try:
                 result = await self.link.command_long(
                     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, retries=2, timeout_s=0.5

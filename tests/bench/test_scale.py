@@ -249,6 +249,9 @@ def test_the_scale_table_names_its_backend() -> None:
 def test_a_scale_run_flies_on_the_backend_asked_for(tmp_path: Path, backend: str) -> None:
     from swarm_follow.bench.scale import scale_settings
 
-    settings = scale_settings(5, out_dir=tmp_path, backend=backend)
+    settings = scale_settings(
+        5, mission="upv_followme", controller="ffpid", estimator="kalman", period_s=0.1, out_dir=tmp_path, seed=0,
+        backend=backend,
+    )  # fmt: skip
     assert (settings.backend, settings.followers) == (backend, 5)
     assert settings.log_root == tmp_path / "scale_runs" and settings.broadcast.startswith("127.")
