@@ -35,6 +35,10 @@ class Clock:
         """Simulated seconds on the shared monotonic clock."""
         return self.loop.time() * self.speedup
 
+    def from_loop_s(self, loop_time_s: float) -> float:
+        """A time of the loop's clock (e.g. a datagram's arrival, ``Datagram.recv_time_s``) in simulated seconds."""
+        return loop_time_s * self.speedup
+
     def to_loop_s(self, duration_s: float) -> float:
         """A simulated duration in loop seconds (for ``asyncio.timeout`` and the like)."""
         return duration_s / self.speedup

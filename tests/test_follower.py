@@ -4,6 +4,7 @@ against the embedded simulator, with outages, forged, replayed, duplicated, reor
 from __future__ import annotations
 
 import asyncio
+import itertools
 import random
 from pathlib import Path
 from typing import Any
@@ -168,6 +169,7 @@ def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_missio
         sniffer = bus.subscriber()
         spoofer = bus.publisher()
         own: list[bytes] = []
+        spoofed: set[bytes] = set()
         for _ in range(2000):  # bounded: about 60 s of traffic
             if follower.phase not in ("following", "holding"):
                 return
@@ -176,6 +178,8 @@ def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_missio
             packet = wire.decode(datagram.data)
             if packet.role != wire.Role.FOLLOWER or packet.sysid != 2 or datagram.data in own:
                 continue
+            if datagram.data in spoofed:  # its own forgery, heard back
+                continue
             own.append(datagram.data)
             if len(own) > 10:
                 spoofer.publish(own[-10])  # a copy from a second ago
@@ -183,6 +187,7 @@ def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_missio
             forged = wire.StatePacket(
                 **{**packet.__dict__, "lat_e7": packet.lat_e7 + 2250, "seq": packet.seq + 5}
             )
+            spoofed.add(wire.encode(forged))
             spoofer.publish(wire.encode(forged))
             sent["forged"] += 1
 
@@ -194,6 +199,36 @@ def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_missio
     plain = _fly(short_mission)
     columns = ["cmd_vel_n_m_s", "cmd_vel_e_m_s", "cmd_vel_d_m_s", "safety_state", "nearest_vehicle_m"]
     pd.testing.assert_frame_equal(result.followers["2"][columns], plain.followers["2"][columns])
+
+
+def test_a_follower_reads_its_packets_at_its_ticks_each_at_its_arrival_time(short_mission: Path) -> None:
+    """Once its control ticks run, a follower reads the broadcast once per tick, so no datagram wakes it in
+    between: what it has heard of the master changes only across a tick, and a packet counts from when it
+    arrived (37 ms after the master sent it), not from the tick that read it."""
+    arrivals_s: set[float] = set()
+    samples: list[tuple[int, float | None]] = []
+
+    async def watch(world: Any, bus: transport.MemoryBus, nodes: dict[str, Any]) -> None:
+        follower = await _wait_following(nodes)
+        sniffer = bus.subscriber()
+
+        async def sniff() -> None:
+            async for datagram in sniffer:
+                if wire.decode(datagram.data).role == wire.Role.MASTER:
+                    arrivals_s.add(datagram.recv_time_s)
+
+        sniffing = asyncio.create_task(sniff())
+        for _ in range(300):  # 3.9 s, several samples per tick
+            samples.append((follower.stats.ticks, follower.last_valid_s))
+            await asyncio.sleep(0.013)
+        sniffing.cancel()
+
+    _fly(short_mission, bus=transport.MemoryBus(latency_s=0.037), during=watch)
+    changes = [(a, b) for a, b in itertools.pairwise(samples) if a[1] != b[1]]
+    assert len(changes) > 30
+    assert all(after[0] > before[0] for before, after in changes)  # only across a tick
+    heard = {last for _, last in samples[20:]}  # what arrived since the sniffer listens
+    assert heard <= arrivals_s and len(heard) > 30
 
 
 def test_duplicated_and_reordered_packets(short_mission: Path) -> None:

@@ -216,6 +216,58 @@ async def test_udp_queue_drops_oldest() -> None:
         assert [(await sub.recv()).data for _ in range(4)] == [bytes([i]) for i in range(6, 10)]
 
 
+async def test_a_polled_subscriber_gives_each_datagram_its_arrival_time_and_is_never_woken() -> None:
+    """poll() reads what came since the last call, oldest first, each stamped with when the kernel received
+    it, not when it was read; from then on a datagram no longer wakes the loop (recv() is refused)."""
+    port = free_udp_port()
+    spec = f"127.255.255.255:{port}"
+    loop = asyncio.get_running_loop()
+    with UdpSubscriber(spec) as sub, UdpPublisher(spec) as pub:
+        pub.publish(b"before")
+        await asyncio.sleep(0.05)  # the reader still attached: it queues this one
+        assert sub.poll()[0].data == b"before"
+        assert sub.poll() == []
+        sent_s = []
+        for i in range(3):
+            sent_s.append(loop.time())
+            pub.publish(bytes([i]))
+            await asyncio.sleep(0.1)
+        polled_s = loop.time()
+        datagrams = sub.poll()
+        assert [d.data for d in datagrams] == [b"\x00", b"\x01", b"\x02"]
+        for datagram, sent in zip(datagrams, sent_s, strict=True):
+            assert sent - 0.002 <= datagram.recv_time_s <= sent + 0.05  # the kernel's stamp
+        assert datagrams[0].recv_time_s < polled_s - 0.2
+        assert sub.received == 4 and sub.queue_drops == 0
+        with pytest.raises(RuntimeError, match="poll"):
+            await sub.recv()
+    with pytest.raises(TransportClosed):
+        sub.poll()
+
+
+def test_a_polled_memory_subscriber_keeps_the_bus_times() -> None:
+    async def main() -> list[tuple[bytes, float]]:
+        bus = MemoryBus(latency_s=0.03)
+        sub = bus.subscriber()
+        pub = bus.publisher()
+        loop = asyncio.get_running_loop()
+        start_s = loop.time()
+        pub.publish(b"a")
+        await asyncio.sleep(0.01)
+        assert sub.poll() == []  # not delivered yet
+        await asyncio.sleep(0.01)
+        pub.publish(b"b")
+        await asyncio.sleep(0.1)
+        polled = [(d.data, d.recv_time_s - start_s) for d in sub.poll()]
+        sub.close()
+        with pytest.raises(TransportClosed):
+            sub.poll()
+        return polled
+
+    (a, b) = run_virtual(main())
+    assert a == (b"a", pytest.approx(0.03)) and b == (b"b", pytest.approx(0.05))
+
+
 async def test_close_ends_iteration_and_recv() -> None:
     port = free_udp_port()
     sub = UdpSubscriber(f"127.255.255.255:{port}")

@@ -143,6 +143,9 @@ class FollowBaseline:
     docstring): :class:`~swarm_follow.nodes.follower.FollowerNode` takes off, validates the packets, runs the
     lost-master monitor, logs and broadcasts as for its own laws; only the law is ArduPilot's."""
 
+    packets_on_arrival = True
+    """A master packet goes on to the autopilot as it arrives: AP_Follow extrapolates from its own receipt."""
+
     def __init__(self) -> None:
         self.relay: LeadRelay | None = None
         """Set up after take-off (:meth:`prepare`); None until then (nothing is relayed)."""

@@ -62,6 +62,8 @@ class Publisher(Protocol):
 class Subscriber(Protocol):
     async def recv(self) -> Any: ...
 
+    def poll(self) -> list[Any]: ...
+
 
 @dataclass
 class NodeIO:

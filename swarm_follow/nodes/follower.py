@@ -19,6 +19,7 @@ The node is the node runtime (:mod:`swarm_follow.nodes.runtime`) with a strategy
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 import math
@@ -59,12 +60,20 @@ class FollowerStrategy(Protocol):
     async def tick(self, node: FollowerNode, tick_s: float, now_s: float, fix: OwnFix) -> None:
         """One control tick (``tick_s`` scheduled, ``now_s`` the clock): command, publish, log."""
 
+    packets_on_arrival: bool
+    """True: the node reads each datagram as it arrives, all flight long (a strategy that relays the master's
+    packets at once). False: once the control ticks start, it reads them once per tick, each with its arrival
+    time (:meth:`Subscriber.poll <swarm_follow.transport.base._SubscriberBase.poll>`), so a datagram does
+    not wake the process: the tick sees the same packets either way."""
+
     def heard(self, node: FollowerNode, packet: wire.StatePacket, now_s: float) -> None:
         """A master packet the node has just accepted (validated, fed to the estimator)."""
 
 
 class FollowerLaw:
     """The follower's own law (the configured controller) flown through the safety layer: the default strategy."""
+
+    packets_on_arrival = False
 
     async def prepare(self, node: FollowerNode) -> None:
         cfg = node.config
@@ -140,6 +149,9 @@ class FollowerNode(NodeRuntime):
         self._last_cmd_vel: np.ndarray | None = None
         self._last_cmd_s: float | None = None
         self._next_publish_s = -math.inf
+        self._receive_task: asyncio.Task[object] | None = None
+        self._reading_at_tick = False
+        """The loop reading datagrams as they arrive, until :meth:`_read_at_tick` stops it."""
         self._last_published: bytes | None = None
         """The datagram this node broadcast last: heard back (a broadcast reaches its sender too), it is
         dropped before decoding, as the decoded copy of any own packet would be."""
@@ -264,12 +276,32 @@ class FollowerNode(NodeRuntime):
             self.io.node_freshness().save_if_due(self.packet_filter.stamps)
 
     async def _receive_loop(self) -> None:
+        """Each datagram as it arrives: until the control ticks start, or all flight long for a strategy
+        with :attr:`FollowerStrategy.packets_on_arrival`."""
+        if self._reading_at_tick:
+            return
+        self._receive_task = asyncio.current_task()
         while True:
             datagram = await self.io.subscriber.recv()
-            now_s = self.io.clock.now_s()
-            packet = self.handle_datagram(datagram.data, now_s)
-            if packet is not None:
-                self.strategy.heard(self, packet, now_s)
+            self._take_datagram(datagram.data, self.io.clock.now_s())
+
+    def _take_datagram(self, data: bytes, received_s: float) -> None:
+        packet = self.handle_datagram(data, received_s)
+        if packet is not None:
+            self.strategy.heard(self, packet, received_s)
+
+    def _read_at_tick(self) -> None:
+        """From the first control tick on (unless the strategy reads packets on arrival): stop the receive
+        loop, then take every datagram received since the last tick, at its arrival time."""
+        if self.strategy.packets_on_arrival:
+            return
+        self._reading_at_tick = True
+        if self._receive_task is not None:
+            self._receive_task.cancel()  # what it was woken for stays queued, for the poll below
+            self._receive_task = None
+        clock = self.io.clock
+        for datagram in self.io.subscriber.poll():
+            self._take_datagram(datagram.data, clock.from_loop_s(datagram.recv_time_s))
 
     # ------------------------------------------------------------------ flight
     async def run(self) -> int:
@@ -307,6 +339,7 @@ class FollowerNode(NodeRuntime):
         ticker = Ticker(clock, 1.0 / self.config.control_rate_hz)
         while True:
             tick_s = await ticker.wait()
+            self._read_at_tick()
             now_s = clock.now_s()
             self.record_tick(ticker)
             fix = self.tick_fix()

@@ -121,13 +121,14 @@ class MasterNode(NodeRuntime):
         self.mission_end_s: float | None = None
         self._acc = AccelerationEstimator()
         self._last_logged_boot_ms: int | None = None
+        self._last_published: bytes | None = None
 
     async def run(self) -> int:
         """Publish (and fly, when scripted) until done (exit code 0) or cancelled; a scripted master is left
         braking unless landing or landed (:meth:`NodeRuntime.run_flight`)."""
         return await self.run_flight(
             lambda: self.pilot.fly(self),
-            beside=[self._publish_loop, self._listen_loop, self._truth_loop],
+            beside=[self._publish_loop, self._truth_loop],
             commands_vehicle=self.pilot.commands_vehicle,
         )
 
@@ -147,6 +148,7 @@ class MasterNode(NodeRuntime):
         while True:
             await ticker.wait()
             self.publish_lateness_s.append(ticker.lateness_s)
+            self._read_follower_packets()
             fix = self.tick_fix()
             if fix is None:
                 continue
@@ -160,13 +162,17 @@ class MasterNode(NodeRuntime):
                 acc_ned_m_s2=self._acc.acc_ned_m_s2,
                 utc_us=self.io.node_freshness().next_stamp_us(),
             )
-            self.io.publisher.publish(wire.encode(packet, self.io.key))
+            self._last_published = wire.encode(packet, self.io.key)
+            self.io.publisher.publish(self._last_published)
             self.packets_sent += 1
 
-    async def _listen_loop(self) -> None:
-        while True:
-            datagram = await self.io.subscriber.recv()
+    def _read_follower_packets(self) -> None:
+        """The followers' latest packets, read once per publishing period (so no datagram wakes the process
+        between); its own broadcast, heard back, is dropped before decoding."""
+        for datagram in self.io.subscriber.poll():
             data = datagram.data
+            if data == self._last_published:
+                continue
             try:
                 packet = wire.decode(data, self.io.key)
             except wire.WireError:

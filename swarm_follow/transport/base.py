@@ -14,7 +14,9 @@ from typing import NamedTuple, Protocol
 DEFAULT_SIM_BROADCAST = "127.255.255.255:14650"
 """Broadcast endpoint for simulator runs on one host (loopback only)."""
 DEFAULT_MULTICAST_INTERFACE = "127.0.0.1"
-DEFAULT_QUEUE_SIZE = 256
+DEFAULT_QUEUE_SIZE = 1024
+"""Datagrams a subscriber holds for its reader: a node that reads once per 0.1 s tick hears 500 in that time
+from a 50-follower swarm broadcasting at 10 Hz."""
 
 
 class TransportClosed(RuntimeError):
@@ -49,6 +51,8 @@ class Subscriber(Protocol):
     def queue_drops(self) -> int: ...
 
     async def recv(self) -> Datagram: ...
+
+    def poll(self) -> list[Datagram]: ...
 
     def __aiter__(self) -> AsyncIterator[Datagram]: ...
 
@@ -130,6 +134,12 @@ class _ReceiveQueue:
             raise TransportClosed("subscriber is closed")
         return self._items.popleft()
 
+    def take_all(self) -> list[Datagram]:
+        """Every queued datagram, oldest first, leaving the queue empty."""
+        items = list(self._items)
+        self._items.clear()
+        return items
+
     def _wake_one(self) -> None:
         while self._waiters:
             waiter = self._waiters.popleft()
@@ -177,7 +187,21 @@ class _SubscriberBase:
         self._before_recv()
         return await self._queue.get()
 
+    def poll(self) -> list[Datagram]:
+        """Every datagram received since the last call, oldest first, without waiting: for a node that
+        reads its packets once per control tick. Each keeps its arrival time (``recv_time_s``). From the
+        first call on, a datagram's arrival no longer wakes the event loop (:class:`UdpSubscriber` reads its
+        socket here, with the kernel's arrival stamps), so a subscriber is read either by :meth:`poll` or by
+        :meth:`recv`, not both. Raises :class:`TransportClosed` once closed."""
+        if self.closed:
+            raise TransportClosed("subscriber is closed")
+        self._before_poll()
+        return self._queue.take_all()
+
     def _before_recv(self) -> None:
+        pass
+
+    def _before_poll(self) -> None:
         pass
 
     def __aiter__(self) -> AsyncIterator[Datagram]:

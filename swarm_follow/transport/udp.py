@@ -7,6 +7,8 @@ import asyncio
 import contextlib
 import socket
 import struct
+import sys
+import time
 
 from swarm_follow.closing import Closing
 from swarm_follow.transport.base import (
@@ -19,6 +21,13 @@ from swarm_follow.transport.base import (
     is_multicast,
     parse_endpoint,
 )
+
+_SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
+"""Linux's SO_TIMESTAMPNS (asm-generic/socket.h; the socket module does not export it): each datagram read
+with ``recvmsg`` carries the kernel's arrival time as a ``struct timespec`` (CLOCK_REALTIME)."""
+_TIMESPEC = struct.Struct("@ll")
+_POLL_MAX_DATAGRAMS = 4096
+"""A bound on the datagrams one :meth:`UdpSubscriber.poll` reads; the rest wait in the socket's buffer."""
 
 
 class UdpPublisher(Closing):
@@ -111,6 +120,11 @@ class UdpSubscriber(_SubscriberBase, Closing):
                 with contextlib.suppress(OSError):
                     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, recv_buffer_bytes)
             sock.bind((self.bind_address, self.port))
+            kernel_stamps = False
+            if _SO_TIMESTAMPNS is not None:  # from the start: the kernel turns its stamping on with a delay
+                with contextlib.suppress(OSError):
+                    sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                    kernel_stamps = True
             if self.multicast:
                 interface = parse_endpoint(f"{multicast_interface}:1")[0]
                 membership = struct.pack("4s4s", socket.inet_aton(self.address), socket.inet_aton(interface))
@@ -120,6 +134,9 @@ class UdpSubscriber(_SubscriberBase, Closing):
             raise
         self._sock: socket.socket | None = sock
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._polled = False
+        self._kernel_stamps = kernel_stamps
+        self._last_poll_s = float("-inf")
         with contextlib.suppress(RuntimeError):
             self._attach(asyncio.get_running_loop())
 
@@ -137,8 +154,41 @@ class UdpSubscriber(_SubscriberBase, Closing):
             loop.add_reader(self._sock.fileno(), self._on_readable)
 
     def _before_recv(self) -> None:
+        if self._polled:
+            raise RuntimeError("this subscriber is read by poll(), not recv()")
         if self._sock is not None:
             self._attach(asyncio.get_running_loop())
+
+    def _before_poll(self) -> None:
+        sock = self._sock
+        if sock is None:
+            return
+        if not self._polled:
+            self._polled = True
+            if self._loop is not None and not self._loop.is_closed():
+                self._loop.remove_reader(sock.fileno())
+        now_s = asyncio.get_running_loop().time()
+        realtime_to_loop_s = now_s - time.time()
+        earliest_s = self._last_poll_s
+        self._last_poll_s = now_s
+        ancillary_bytes = socket.CMSG_SPACE(_TIMESPEC.size) if self._kernel_stamps else 0
+        for _ in range(_POLL_MAX_DATAGRAMS):
+            try:
+                data, ancillary, _flags, source = sock.recvmsg(65535, ancillary_bytes)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP errors reported on the socket; keep listening
+                self.recv_errors += 1
+                return
+            recv_time_s = now_s
+            for level, kind, payload in ancillary:
+                if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(payload) >= _TIMESPEC.size:
+                    seconds, nanoseconds = _TIMESPEC.unpack_from(payload)
+                    # Between the last poll and this one: a jump of the wall clock moves no stamp further.
+                    recv_time_s = min(
+                        now_s, max(earliest_s, seconds + nanoseconds * 1e-9 + realtime_to_loop_s)
+                    )
+            self._queue.put(Datagram(data, (str(source[0]), int(source[1])), recv_time_s))
 
     def _on_readable(self) -> None:
         sock, loop = self._sock, self._loop
