@@ -18,7 +18,8 @@ run: $(STAMP)
 	$(BIN)/swarm-follow run --formation linear
 
 # The default run on TEST_WORKERS pytest-xdist workers; each real-time group keeps to one (tests/conftest.py).
-TEST_WORKERS ?= 2
+# Three on two cores: a third worker computes while the real-time tests wait.
+TEST_WORKERS ?= 3
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" -n $(TEST_WORKERS) --dist loadgroup tests

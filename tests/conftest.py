@@ -61,11 +61,16 @@ flights, ever share the machine. Every other module is a group of its own, so a 
 flight shared by a module's tests) is built once."""
 
 
+SHARED_FLIGHT_GROUPS = {"test_report.py": "report_run", "test_kml.py": "report_run"}
+"""Test modules that read the same flight (``tests.report.report_run.short_run_dir``, flown once per process),
+grouped onto one worker so that it is flown once."""
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        item.add_marker(
-            pytest.mark.xdist_group(REAL_TIME_GROUPS.get(item.path.name, item.nodeid.split("::")[0]))
-        )
+        name = item.path.name
+        group = REAL_TIME_GROUPS.get(name) or SHARED_FLIGHT_GROUPS.get(name) or item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(group))
     binary, reason = _sitl_binary_or_reason()
     if binary is not None:
         return

@@ -113,13 +113,25 @@ def test_field_nodes_refuse_to_start_unauthenticated_off_loopback(
 
 def test_connection_failures_are_one_line_errors(tmp_path: Path) -> None:
     """Row 8: a tcp: port with nothing listening, a missing serial device, an unresolvable host."""
-    for connect in ("serial:/nonexistent", "tcp:no-such-host.invalid:5760", "tcp:127.0.0.1:1"):
-        argv = [*FOLLOWER[:2], "--connect", connect, *FOLLOWER[4:]]
-        proc = subprocess.run([sys.executable, "-m", "swarm_follow", *argv], capture_output=True, text=True,
-                              timeout=60, cwd=tmp_path)  # fmt: skip
-        assert proc.returncode == 2, proc.stderr
-        errors = [line for line in proc.stderr.splitlines() if "error" in line.lower()]
-        assert len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    connects = ("serial:/nonexistent", "tcp:no-such-host.invalid:5760", "tcp:127.0.0.1:1")
+    argvs = [
+        [sys.executable, "-m", "swarm_follow", *FOLLOWER[:2], "--connect", c, *FOLLOWER[4:]] for c in connects
+    ]
+    procs = [  # side by side: each waits out its own connection timeout
+        subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+        for argv in argvs
+    ]
+    try:
+        outcomes = [(proc.communicate(timeout=60)[1], proc.returncode) for proc in procs]
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    for connect, (stderr, returncode) in zip(connects, outcomes, strict=True):
+        assert returncode == 2, stderr
+        errors = [line for line in stderr.splitlines() if "error" in line.lower()]
+        assert len(errors) == 1 and "Traceback" not in stderr, stderr
         assert connect in errors[0]
 
 

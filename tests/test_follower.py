@@ -55,8 +55,14 @@ def _phases(df: pd.DataFrame) -> list[str]:
     return out
 
 
-def test_follows_and_lands(short_mission: Path) -> None:
-    result = _fly(short_mission)
+@pytest.fixture(scope="module")
+def plain_flight(short_mission: Path) -> VirtualResult:
+    """The short mission flown with nothing in the way (read, never changed, by the tests that use it)."""
+    return _fly(short_mission)
+
+
+def test_follows_and_lands(plain_flight: VirtualResult) -> None:
+    result = plain_flight
     assert result.exit_codes == {"master": 0, "2": 0}
     assert result.summary["2"]["rms_error_m"] < 1.0, result.summary
     df = result.followers["2"]
@@ -158,7 +164,9 @@ def test_forged_replayed_and_garbage_packets_never_move_the_follower(short_missi
     assert result.exit_codes["2"] == 0
 
 
-def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_mission: Path) -> None:
+def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(
+    short_mission: Path, plain_flight: VirtualResult
+) -> None:
     """A broadcast reaches its sender: the follower hears each of its own packets back (dropped before
     decoding), and here also old copies of them and forged ones under its sysid 25 m off its position."""
     sent = {"replayed": 0, "forged": 0}
@@ -196,7 +204,7 @@ def test_its_own_packets_echoed_replayed_or_forged_are_never_a_peer(short_missio
     assert peers_seen == set()  # 1 follower: nobody but itself, which never counts
     assert result.exit_codes["2"] == 0
     # and nothing it did changed: every command is the one of the same flight without the copies
-    plain = _fly(short_mission)
+    plain = plain_flight
     columns = ["cmd_vel_n_m_s", "cmd_vel_e_m_s", "cmd_vel_d_m_s", "safety_state", "nearest_vehicle_m"]
     pd.testing.assert_frame_equal(result.followers["2"][columns], plain.followers["2"][columns])
 

@@ -37,7 +37,9 @@ def _fly(mission: str, followers: int, spacing_m: float = 50.0, **kw: object) ->
     return result
 
 
-@pytest.mark.parametrize(("first_yaw_deg", "followers"), [(30.0, 1), (-60.0, 3)])
+@pytest.mark.parametrize(
+    ("first_yaw_deg", "followers"), [(30.0, 1), pytest.param(-60.0, 3, marks=pytest.mark.slow)]
+)
 def test_a_mission_that_starts_yawed_starts_with_the_followers_in_slot(
     tmp_path: Path, first_yaw_deg: float, followers: int
 ) -> None:
@@ -92,7 +94,7 @@ def _ned(df) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
 SWINGS = [
     (n, step, spacing) for n in (3, 5) for step in (90.0, -90.0, 180.0, -180.0) for spacing in (20.0, 50.0)
 ]
-DEFAULT_SWINGS = [(3, 180.0, 50.0), (5, -90.0, 20.0)]
+DEFAULT_SWINGS = [(3, 180.0, 50.0)]
 
 
 @pytest.mark.parametrize(("followers", "step_deg", "spacing_m"), DEFAULT_SWINGS)
@@ -118,6 +120,7 @@ def test_every_yaw_step_swings_the_formation_safely(
     _check_swing(result, 5.0)
 
 
+@pytest.mark.slow
 def test_the_re_form_time_after_a_90_degree_yaw_is_near_the_minimum_time_bound(tmp_path: Path) -> None:
     """3 followers at 50 m (outermost slot 100 m out): the swarm is back within 1 m of its slots, the turn
     done, within 2 s of the 19.6 s bound (module docstring; measured 21.5 s); ungoverned, the slots swing

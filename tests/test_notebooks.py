@@ -76,6 +76,7 @@ def _check_analysis(nb: Any) -> None:
     assert "report.html" in text and "tracks.kml" in text
 
 
+@pytest.mark.slow
 def test_analysis_notebook_on_a_given_run(fast_runs: dict[str, Future[Any]]) -> None:
     nb = fast_runs["analysis.ipynb"].result()
     _check_analysis(nb)
@@ -91,6 +92,7 @@ def test_analysis_notebook_on_its_own_run(tmp_path: Path, monkeypatch: pytest.Mo
     assert "flew" in _outputs(nb)[0] and str(tmp_path) in _outputs(nb)[0]
 
 
+@pytest.mark.slow
 def test_pid_design_notebook(fast_runs: dict[str, Future[Any]]) -> None:
     nb = fast_runs["pid_design.ipynb"].result()
     text, images = _outputs(nb)

@@ -128,6 +128,7 @@ def _speed_m_s(conn: mavutil.mavfile, sysid: int, timeout_s: float = 5.0) -> flo
     return speed
 
 
+@pytest.mark.slow
 def test_killed_follower_hovers_and_a_restarted_one_rejoins(swarm: Swarm) -> None:
     swarm.start_master()
     swarm.start_follower(1)
@@ -157,6 +158,7 @@ def test_killed_follower_hovers_and_a_restarted_one_rejoins(swarm: Swarm) -> Non
     assert following["belief_error_m"].iloc[-20:].max() < 3.0  # back in its slot before the landing
 
 
+@pytest.mark.slow
 def test_killed_master_is_a_lost_master(swarm: Swarm) -> None:
     master = swarm._spawn("master", "node", "master", *swarm.common(0), "--mission", str(swarm.mission),
                           "--followers", "2")  # fmt: skip
@@ -212,6 +214,7 @@ print(sent, flush=True)
 )
 
 
+@pytest.mark.slow
 def test_a_spoofing_process_on_the_port_never_moves_a_follower(swarm: Swarm) -> None:
     key_file = swarm.tmp_path / "swarm.key"
     key_file.write_text(bytes(range(32)).hex())
@@ -279,6 +282,7 @@ else:                  # replay them at their original spacing
 """
 
 
+@pytest.mark.slow
 def test_replayed_master_packets_after_a_silence_never_move_a_follower_even_a_restarted_one(
     swarm: Swarm,
 ) -> None:

@@ -91,6 +91,7 @@ def _tlog_rates_hz(path: Path, sysid: int) -> dict[str, float]:
     return {name: n / span_s for name, n in counts.items()}
 
 
+@pytest.mark.slow
 def test_run_linear_two_followers(tmp_path: Path) -> None:
     proc = subprocess.run(_run_args(tmp_path, 2), capture_output=True, text=True, timeout=400)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -101,6 +101,7 @@ async def test_velocity_step_response(backend: str, swarm_backend: Callable[...,
 
 
 # ------------------------------------------------------------------------------------------ swarm-follow run
+@pytest.mark.slow
 @pytest.mark.sitl
 @needs_sitl_command
 def test_run_backend_ardupilot_one_follower(sitl_binary: Path, tmp_path: Path) -> None:
@@ -155,6 +156,7 @@ async def _wait_for_packet(
                 return packet
 
 
+@pytest.mark.slow
 @pytest.mark.sitl
 @needs_sitl_command
 async def test_run_ctrl_c_leaves_no_sitl_behind(sitl_binary: Path, tmp_path: Path) -> None:
@@ -185,6 +187,7 @@ async def test_run_ctrl_c_leaves_no_sitl_behind(sitl_binary: Path, tmp_path: Pat
 
 
 # ------------------------------------------------------------------------------------------ nodes on SitlSwarm
+@pytest.mark.slow
 @pytest.mark.sitl
 async def test_lost_master_hold_then_land(sitl_swarm: Callable[..., SitlSwarm], tmp_path: Path) -> None:
     """Kill the master's node process mid-flight: the follower holds, then lands after lost_action_after."""
@@ -232,6 +235,9 @@ async def test_lost_master_hold_then_land(sitl_swarm: Callable[..., SitlSwarm], 
                 await proc.wait()
 
 
+@pytest.mark.parametrize(  # the SITL flight (65 s) is slow; the embedded one stays in the default run
+    "backend", ["embedded", pytest.param("ardupilot", marks=[pytest.mark.sitl, pytest.mark.slow])]
+)
 async def test_ardupilot_follow_baseline(
     backend: str, swarm_backend: Callable[..., object], tmp_path: Path
 ) -> None:

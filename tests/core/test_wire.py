@@ -298,15 +298,26 @@ any_bytes = st.one_of(
 )
 
 
-@settings(max_examples=10_000, deadline=None, database=None, suppress_health_check=list(HealthCheck))
-@given(any_bytes)
-def test_random_bytes_only_ever_raise_wire_error(data: bytes) -> None:
+def _only_wire_error(data: bytes) -> None:
     for key, require in ((None, None), (KEY_A, None), (KEY_A, False), (None, True)):
         try:
             packet = decode(data, key, require_tag=require)
         except WireError:
             continue
         assert isinstance(packet, StatePacket)
+
+
+@settings(max_examples=1_000, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@given(any_bytes)
+def test_random_bytes_only_ever_raise_wire_error(data: bytes) -> None:
+    _only_wire_error(data)
+
+
+@pytest.mark.slow
+@settings(max_examples=10_000, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@given(any_bytes)
+def test_ten_thousand_random_byte_strings_only_ever_raise_wire_error(data: bytes) -> None:
+    _only_wire_error(data)
 
 
 def test_mutated_valid_packets_only_raise_wire_error() -> None:

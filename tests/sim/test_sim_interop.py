@@ -46,6 +46,7 @@ async def until(cond: object, timeout_s: float, what: str) -> None:
         await asyncio.sleep(0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(90)
 async def test_mavproxy_sees_heartbeat_switches_guided_arms_and_takes_off(tmp_path: Path) -> None:
     mavproxy = VENV_BIN / "mavproxy.py"

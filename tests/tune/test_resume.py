@@ -68,6 +68,7 @@ def best_of(study: Any) -> tuple[int, dict[str, float], float] | None:
     return None if best is None else (best.number, best.params, best.value)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)  # ≤ 6 ten-second excerpts, each flown once: under a minute on a loaded machine
 def test_an_interrupted_study_resumes_to_the_same_trials_and_best(tmp_path: Path) -> None:
     pytest.importorskip("optuna")
