@@ -216,3 +216,22 @@ def test_distance_phase_mask_and_track() -> None:
     assert metrics.distance_m(mt, mp, ft, fp) == pytest.approx([3.0, 4.0])
     assert metrics.phase_mask([0, 1, 2, 3], 1, 2).tolist() == [False, True, True, False]
     assert metrics.track_deg([1.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, -1.0]) == pytest.approx([0, 90, 180, 270])
+
+
+def test_the_swarm_re_forms_when_its_last_follower_settles_for_good() -> None:
+    """Two followers after a 5 s turn: one settles 2 s after it; the other dips into its slot for 0.5 s
+    (shorter than the 1 s hold), leaves it, and settles 4 s after the turn: the swarm re-forms then."""
+    t = np.round(np.arange(0.0, 30.0, 0.1), 6)
+    rate = np.where((t >= 10.0) & (t <= 15.0), 0.1, 0.0)
+    early = np.where(t < 17.0, 5.0, 0.2)
+    late = np.where(t < 16.0, 5.0, np.where(t < 16.5, 0.2, np.where(t < 19.0, 5.0, 0.2)))
+    apart = {
+        name: (t, np.tile([north_m, 0.0, -20.0], (len(t), 1))) for name, north_m in (("2", 0.0), ("3", 50.0))
+    }
+    (turn,) = metrics.formation_turns(t, rate, {"2": (t, early), "3": (t, late)}, apart)
+    assert turn["start_s"] == pytest.approx(10.0) and turn["end_s"] == pytest.approx(15.0)
+    assert turn["reform_s"] == pytest.approx(9.0, abs=0.06)
+    assert turn["min_separation_m"] == pytest.approx(50.0)
+    never = np.where(t < 16.0, 5.0, np.where(t < 16.5, 0.2, 5.0))
+    (unformed,) = metrics.formation_turns(t, rate, {"2": (t, early), "3": (t, never)}, apart)
+    assert math.isnan(unformed["reform_s"])
