@@ -232,6 +232,7 @@ async def test_a_polled_subscriber_gives_each_datagram_its_arrival_time_and_is_n
             sent_s.append(loop.time())
             pub.publish(bytes([i]))
             await asyncio.sleep(0.1)
+        assert sub.pending == 0  # no reader any more: nothing read them between the polls
         polled_s = loop.time()
         datagrams = sub.poll()
         assert [d.data for d in datagrams] == [b"\x00", b"\x01", b"\x02"]

@@ -150,8 +150,9 @@ class FollowerNode(NodeRuntime):
         self._last_cmd_s: float | None = None
         self._next_publish_s = -math.inf
         self._receive_task: asyncio.Task[object] | None = None
-        self._reading_at_tick = False
         """The loop reading datagrams as they arrive, until :meth:`_read_at_tick` stops it."""
+        self._reading_at_tick = False
+        """Set at the first control tick that reads the broadcast itself (the receive loop then never starts)."""
         self._last_published: bytes | None = None
         """The datagram this node broadcast last: heard back (a broadcast reaches its sender too), it is
         dropped before decoding, as the decoded copy of any own packet would be."""
