@@ -16,6 +16,7 @@ from swarm_follow.cli import main
 from swarm_follow.cli.checks import read_key_file
 from swarm_follow.core.wire import KeyFileError
 from swarm_follow.runner import EXIT_TIME_LIMIT, RunSettings, fly_virtual
+from tests.helpers import free_base_port, free_udp_port
 
 FOLLOWER = ["node", "follower", "--connect", "tcp:127.0.0.1:5760", "--slot", "0", "--uavs", "2"]
 MASTER = ["node", "master", "--connect", "tcp:127.0.0.1:5760"]
@@ -135,6 +136,27 @@ def test_connection_failures_are_one_line_errors(tmp_path: Path) -> None:
         assert connect in errors[0]
 
 
+def test_a_vehicle_that_refuses_the_node_mid_start_is_one_error_line_not_a_traceback(tmp_path: Path) -> None:
+    """An autopilot that refuses GUIDED from a GCS (FLTMODE_GCSBLOCK bit 4): the scripted master cannot take
+    off. Its node process ends with exit code 1 and one line saying why, where it printed a traceback."""
+    port = free_base_port(1)
+    sim = subprocess.Popen([sys.executable, "-m", "swarm_follow", "sim", "--base-port", str(port),
+                            "--ready-delay", "0", "--param", "FLTMODE_GCSBLOCK=16"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        node = subprocess.run([sys.executable, "-m", "swarm_follow", *MASTER[:2], "--connect",
+                               f"tcp:127.0.0.1:{port}", "--broadcast", f"127.255.255.255:{free_udp_port()}", "--mission", "square"],
+                              capture_output=True, text=True, timeout=60, cwd=tmp_path)  # fmt: skip
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim.communicate(timeout=30)
+    assert node.returncode == 1, node.stderr
+    assert "Traceback" not in node.stderr, node.stderr
+    errors = [line for line in node.stderr.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and errors[0].startswith("swarm-follow: error: master: "), node.stderr
+    assert "GUIDED" in errors[0] and "GCS entry disabled" in errors[0], errors[0]
+
+
 def test_an_unwritable_log_folder_is_refused_before_flying(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -199,13 +221,13 @@ def test_a_virtual_run_that_hits_its_time_limit_exits_non_zero(tmp_path: Path) -
 
 def test_ctrl_c_in_a_virtual_run_writes_what_it_has_and_exits_130(tmp_path: Path) -> None:
     """Row 8: Ctrl-C in ``run --virtual`` left a 74-line traceback and no run folder."""
-    proc = subprocess.Popen([sys.executable, "-m", "swarm_follow", "run", "--virtual", "--followers", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "swarm_follow", "run", "--virtual", "--followers", "3",
                              "--log-dir", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
     deadline = time.monotonic() + 120
     while not list(tmp_path.glob("*_virtual")) and time.monotonic() < deadline:  # folder made before flying
         time.sleep(0.2)
-    time.sleep(3.0)  # into the flight
+    time.sleep(1.0)  # into the flight (3 followers: 6 s on a fast 2-core machine, where 1 took 2.9 s)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

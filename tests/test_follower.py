@@ -15,6 +15,7 @@ import pytest
 
 from swarm_follow import transport
 from swarm_follow.core import wire
+from swarm_follow.core.safety import SafetyConfig
 from swarm_follow.runner import RunSettings, VirtualResult, fly_virtual
 from swarm_follow.sim.copter import IDEAL_ATTITUDE
 
@@ -78,6 +79,58 @@ def test_follows_and_lands(plain_flight: VirtualResult) -> None:
     f_n, f_e, _ = frame.to_ned(float(df["lat_deg"].iloc[-1]), float(df["lon_deg"].iloc[-1]), 0.0)
     assert f_n - m_n == pytest.approx(0.0, abs=2.0)
     assert f_e - m_e == pytest.approx(-8.0, abs=2.0)
+
+
+def test_a_master_refused_brake_after_its_mission_lands_at_once_and_the_swarm_with_it(
+    short_mission: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """FLTMODE_GCSBLOCK with BRAKE's bit: the master's post-mission BRAKE is refused (as it can also go
+    unconfirmed on a loaded link). It logs why, skips the hover and lands; the flight ends as usual."""
+    caplog.set_level("WARNING", logger="swarm_follow")
+    result = _fly(short_mission, sim_params={**IDEAL_ATTITUDE, "FLTMODE_GCSBLOCK": 1 << 12})
+    assert result.exit_codes == {"master": 0, "2": 0}
+    assert _phases(result.master) == ["takeoff", "formation", "mission", "hover", "landing", "landed"]
+    hover = result.master[result.master["phase"] == "hover"]
+    assert hover["t_s"].max() - hover["t_s"].min() < 0.5  # no settle_s hover
+    refused = [r.getMessage() for r in caplog.records if "BRAKE after the mission failed" in r.getMessage()]
+    assert len(refused) == 1 and "GCS entry disabled" in refused[0], refused
+    assert result.master["alt_rel_m"].iloc[-1] < 0.5 and result.followers["2"]["alt_rel_m"].iloc[-1] < 0.5
+    assert _phases(result.followers["2"])[-3:] == ["to_landing_slot", "landing", "landed"]
+
+
+@pytest.mark.parametrize("brake_refused", [False, True], ids=["brake", "brake_refused"])
+def test_a_gust_out_of_the_fence_brakes_then_returns_home_or_returns_at_once_when_brake_is_refused(
+    short_mission: Path, caplog: pytest.LogCaptureFixture, brake_refused: bool
+) -> None:
+    """An 80 m fence about home; a 21 m/s gust, outward once the mission is under way, carries the follower
+    past it. It brakes for 2 s, then RTLs; with BRAKE refused (FLTMODE_GCSBLOCK), it RTLs at once."""
+
+    async def gust(world: Any, bus: transport.MemoryBus, nodes: dict[str, Any]) -> None:
+        while "master" not in nodes or nodes["master"].phase != "mission":
+            await asyncio.sleep(0.1)
+        while np.hypot(world.truth(1).north_m, world.truth(1).east_m) < 60.0:
+            await asyncio.sleep(0.1)
+        world.vehicles[1].wind_ned_m_s = (15.0, -15.0, 0.0)
+        await asyncio.sleep(6.0)
+        world.vehicles[1].wind_ned_m_s = (0.0, 0.0, 0.0)
+
+    caplog.set_level("WARNING", logger="swarm_follow")
+    blocked = {"FLTMODE_GCSBLOCK": 1 << 12} if brake_refused else {}
+    result = _fly(short_mission, during=gust, sim_params={**IDEAL_ATTITUDE, **blocked},
+                  safety=SafetyConfig(fence_radius_m=80.0))  # fmt: skip
+    assert result.exit_codes == {"master": 0, "2": 0}
+    df = result.followers["2"]
+    distance_m = np.hypot(df["north_m"], df["east_m"])
+    assert distance_m.max() > 85.0 and distance_m.iloc[-1] < 15.0 and df["alt_rel_m"].iloc[-1] < 0.5  # home
+    messages = [r.getMessage() for r in caplog.records if r.name == "swarm_follow.follower"]
+    assert messages[0] == "follower 2 outside the fence: braking, then RTL", messages
+    breach = df[df["phase"] == "fence_breach"]
+    if brake_refused:
+        assert _phases(df) == ["following", "landing", "landed"]
+        assert len(messages) == 2 and "BRAKE failed" in messages[1] and "RTL at once" in messages[1], messages
+    else:
+        assert _phases(df) == ["following", "fence_breach", "landing", "landed"]
+        assert 1.9 <= breach["t_s"].max() - breach["t_s"].min() <= 2.2 and len(messages) == 1, messages
 
 
 def test_short_outage_holds_then_resumes_smoothly(short_mission: Path) -> None:

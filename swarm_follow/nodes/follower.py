@@ -35,6 +35,7 @@ from swarm_follow.core import controllers, estimation, formation_frame, formatio
 from swarm_follow.core.geo import LocalFrame
 from swarm_follow.core.plausibility import PlausibilityGate
 from swarm_follow.core.rxstats import SeqStats
+from swarm_follow.mavlink.errors import VehicleError
 from swarm_follow.nodes.common import (
     NodeIO,
     OwnFix,
@@ -441,9 +442,13 @@ class FollowerNode(NodeRuntime):
                 self.stats.interventions[item.kind] = self.stats.interventions.get(item.kind, 0) + 1
         if any(isinstance(item, safety.FenceBreach) for item in interventions):
             log.warning("follower %s outside the fence: braking, then RTL", self.sysid)
-            await self.io.vehicle.brake()
             self.phase = "fence_breach"
             self._breach_s = now_s
+            try:
+                await self.io.vehicle.brake()
+            except VehicleError as exc:  # refused or not confirmed: RTL now, without the 2 s of braking
+                log.warning("follower %s: BRAKE failed (%s): RTL at once", self.sysid, exc)
+                await self.start_landing("rtl")
             return estimate, target, None, interventions
         if command.kind == "velocity":
             self._last_cmd_vel = command.vel_ned_m_s

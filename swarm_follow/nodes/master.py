@@ -302,8 +302,12 @@ class ScriptedPilot(ABC):
         landing_itself = node.autopilot_landing() or vehicle.mode_name in RETURN_MODES
         if vehicle.armed and not landing_itself:
             node.phase = "hover"
-            await vehicle.brake()
-            await clock.sleep(cfg.settle_s)
+            try:
+                await vehicle.brake()
+            except VehicleError as exc:  # refused (FLTMODE_GCSBLOCK) or not confirmed: land from where it is
+                log.warning("master: BRAKE after the mission failed (%s): landing without the hover", exc)
+            else:
+                await clock.sleep(cfg.settle_s)
         node.land_requested = True
         log.info("mission done; master landing and asking followers to land")
         if vehicle.armed and not landing_itself:

@@ -20,6 +20,7 @@ from swarm_follow import tlog, transport
 from swarm_follow.clock import Clock
 from swarm_follow.freshness import FreshnessError, NodeFreshness, state_path
 from swarm_follow.gcpolicy import fewer_collections
+from swarm_follow.mavlink.errors import VehicleError
 from swarm_follow.mavlink.vehicle import Vehicle
 from swarm_follow.nodes.common import NodeIO, sysid_of
 from swarm_follow.nodes.follower import FollowerConfig, FollowerNode
@@ -28,6 +29,7 @@ from swarm_follow.runlog import FOLLOWER_COLUMNS, MASTER_COLUMNS, RunFolder
 
 log = logging.getLogger("swarm_follow.process")
 
+EXIT_FAILURE = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
@@ -119,6 +121,17 @@ def _gps_time_us(vehicle: Vehicle) -> Callable[[], int | None]:
     return now_us
 
 
+def _only_vehicle_error(exc: BaseException) -> VehicleError | None:
+    """The vehicle's error a node ended on (the flight's task group wraps it), or None for any other failure."""
+    if isinstance(exc, VehicleError):
+        return exc
+    if isinstance(exc, BaseExceptionGroup):
+        errors = [_only_vehicle_error(inner) for inner in exc.exceptions]
+        if errors and all(error is not None for error in errors):
+            return errors[0]
+    return None
+
+
 def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | FollowerConfig) -> int:
     """Run a node until it finishes; Ctrl-C (SIGINT) → 130, SIGTERM → 143, the vehicle braking."""
     logging.basicConfig(
@@ -140,6 +153,12 @@ def run_node_process(role: str, options: ProcessOptions, config: MasterConfig | 
     except NodeStartError as exc:
         print(f"swarm-follow: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except (VehicleError, ExceptionGroup) as exc:  # the vehicle was left braking (NodeRuntime.run_flight)
+        error = _only_vehicle_error(exc)
+        if error is None:
+            raise
+        print(f"swarm-follow: error: {role}: {error}", file=sys.stderr)
+        return EXIT_FAILURE
     except asyncio.CancelledError:
         return EXIT_TERMINATED if got and got[0] == signal.SIGTERM else EXIT_INTERRUPTED
     finally:

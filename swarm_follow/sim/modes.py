@@ -41,6 +41,35 @@ MODES_NEEDING_POSITION = frozenset(
         CopterMode.BRAKE,
     }
 )
+GCS_BLOCKABLE_MODES = (
+    0,
+    1,
+    2,
+    3,
+    4,
+    5,
+    7,
+    11,
+    13,
+    14,
+    15,
+    16,
+    17,
+    18,
+    19,
+    20,
+    21,
+    22,
+    23,
+    24,
+    25,
+    26,
+    27,
+    28,
+)
+"""FLTMODE_GCSBLOCK's bits, in order: the Copter mode number each bit blocks (``Copter::gcs_mode_enabled`` in
+ArduCopter/mode.cpp: STABILIZE, ACRO, ALT_HOLD, AUTO, GUIDED, LOITER, CIRCLE, DRIFT, SPORT, FLIP, AUTOTUNE,
+POSHOLD, BRAKE, ...); LAND and RTL have no bit."""
 ARMABLE_MODES = frozenset(
     {CopterMode.STABILIZE, CopterMode.ALT_HOLD, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.POSHOLD}
 )
@@ -95,6 +124,20 @@ class ModeMachine(AutoMission):
                 self._set_mission_current(1)
         self._hold_pos = self._stopping_point()
         self._yaw = AutoYaw(mode="hold", target_rad=self.yaw_rad) if m != CopterMode.GUIDED else self._yaw
+
+    def set_mode_from_gcs(self, mode: int) -> bool:
+        """A mode change a GCS asked for (MAV_CMD_DO_SET_MODE, SET_MODE): :meth:`set_mode`, unless the mode's
+        FLTMODE_GCSBLOCK bit is set (``Copter::set_mode`` with ``ModeReason::GCS_COMMAND``); the current mode
+        is always accepted, as there."""
+        blocked = int(self.params["FLTMODE_GCSBLOCK"])
+        if mode in SUPPORTED_MODES and mode != self.mode and mode in GCS_BLOCKABLE_MODES and blocked:
+            name = CopterMode(mode).name
+            if blocked >> GCS_BLOCKABLE_MODES.index(mode) & 1:
+                self._text(
+                    SEVERITY_WARNING, f"Mode change to {name} failed: GCS entry disabled (FLTMODE_GCSBLOCK)"
+                )
+                return False
+        return self.set_mode(mode)
 
     def arm(self, force: bool = False) -> bool:
         if self.armed:

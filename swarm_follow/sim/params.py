@@ -35,6 +35,8 @@ DEFAULT_PARAMS: dict[str, tuple[float, ParamType]] = {
     "FENCE_MARGIN": (2, ParamType.REAL32),
     "FENCE_RADIUS": (300, ParamType.REAL32),
     "FENCE_TYPE": (7, ParamType.INT8),
+    # AP_Vehicle's FLTMODE_GCSBLOCK: modes a GCS may not select (bit order: modes.GCS_BLOCKABLE_MODES)
+    "FLTMODE_GCSBLOCK": (0, ParamType.INT32),
     # AP_Follow's var_info (Copter build): FOLL_ENABLE hides the others from the list while 0
     "FOLL_ENABLE": (0, ParamType.INT8),
     "FOLL_SYSID": (0, ParamType.INT16),

@@ -212,6 +212,33 @@ def test_mode_commands_land_rtl_and_set_mode_message() -> None:
     fly(scenario)
 
 
+def test_fltmode_gcsblock_refuses_a_blocked_mode_from_the_gcs_only() -> None:
+    """Bit 12 of FLTMODE_GCSBLOCK is BRAKE (``Copter::gcs_mode_enabled``): DO_SET_MODE and SET_MODE to it are
+    refused with a STATUSTEXT; the mode already flown and LAND (no bit) are not."""
+
+    async def scenario(world: SimWorld, gcs: SimGcs) -> None:
+        assert await gcs.set_mode(CopterMode.GUIDED) == M.MAV_RESULT_ACCEPTED
+        await gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5)
+        await asyncio.sleep(8.0)
+        start = gcs.mark()
+        assert await gcs.set_mode(CopterMode.BRAKE) == M.MAV_RESULT_FAILED
+        gcs.send(M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.BRAKE))
+        ack = await gcs.wait_for("COMMAND_ACK", since=gcs.mark())
+        assert ack.result == M.MAV_RESULT_FAILED and world.truth(0).mode == CopterMode.GUIDED
+        texts = [m.text for m in gcs.received[start:] if m.get_type() == "STATUSTEXT"]
+        assert texts == ["Mode change to BRAKE failed: GCS entry disabled (F"] * 2, texts  # 50 characters
+        assert await gcs.set_mode(CopterMode.GUIDED) == M.MAV_RESULT_ACCEPTED  # the current mode: always
+        assert await gcs.set_mode(CopterMode.LOITER) == M.MAV_RESULT_ACCEPTED  # bit 5 is clear
+        world.vehicles[0].set_param("FLTMODE_GCSBLOCK", 0)
+        assert await gcs.set_mode(CopterMode.BRAKE) == M.MAV_RESULT_ACCEPTED
+        world.vehicles[0].set_param("FLTMODE_GCSBLOCK", 1 << 12 | 1 << 5)
+        assert await gcs.set_mode(CopterMode.LOITER) == M.MAV_RESULT_FAILED
+        assert await gcs.set_mode(CopterMode.LAND) == M.MAV_RESULT_ACCEPTED  # LAND has no bit
+
+    fly(scenario, params={"FLTMODE_GCSBLOCK": 1 << 12})
+
+
 def test_unknown_commands_other_targets_and_garbage_never_crash() -> None:
     async def scenario(world: SimWorld, gcs: SimGcs) -> None:
         assert await gcs.command(31337 % 65536) == M.MAV_RESULT_UNSUPPORTED

@@ -121,7 +121,11 @@ class Commands(Streams):
         if int(base_mode) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             if not math.isfinite(custom_mode):
                 return M.MAV_RESULT_FAILED
-            return M.MAV_RESULT_ACCEPTED if self.copter.set_mode(int(custom_mode)) else M.MAV_RESULT_FAILED
+            return (
+                M.MAV_RESULT_ACCEPTED
+                if self.copter.set_mode_from_gcs(int(custom_mode))
+                else M.MAV_RESULT_FAILED
+            )
         return M.MAV_RESULT_DENIED
 
     def _condition_yaw(self, p: tuple[float, ...]) -> int:
