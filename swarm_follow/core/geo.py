@@ -420,8 +420,9 @@ def track_rad(vel_n_m_s: float, vel_e_m_s: float) -> float: ...  # type: ignore[
 def track_rad(vel_n_m_s: FloatOrArray, vel_e_m_s: FloatOrArray) -> NDArray[np.float64]: ...
 def track_rad(vel_n_m_s: Any, vel_e_m_s: Any) -> Any:
     """Course over ground in [0, 2π), compass (0 = north, π/2 = east). Zero velocity gives 0 (undefined:
-    callers should check the ground speed first). Two Python floats take a ``math`` path, bit-identical to
-    the numpy one."""
+    callers should check the ground speed first). Two Python floats take a ``math`` path: the C library's
+    atan2, where numpy may use its own SIMD arctan2 (on AVX-512 machines: 1 ulp apart in about 8 % of
+    calls)."""
     if type(vel_n_m_s) is float and type(vel_e_m_s) is float:
         _check_finite(_TRACK_ARGS, (vel_e_m_s, vel_n_m_s))
         return wrap_2pi(math.atan2(vel_e_m_s, vel_n_m_s))

@@ -156,7 +156,9 @@ def test_the_angle_helpers_math_paths_equal_their_numpy_paths() -> None:
     for a, b in zip(angles, reversed(angles), strict=True):
         a64, b64 = np.float64(a), np.float64(b)  # not a Python float: the numpy path
         assert _same_float(angle_diff_rad(a, b), angle_diff_rad(a64, b64)), (a, b)
-        assert _same_float(track_rad(a, b), track_rad(a64, b64)), (a, b)
+        # numpy's arctan2 is its own SIMD code on AVX-512 machines, within 1 ulp of the C library's atan2
+        ours, ref = track_rad(a, b), float(track_rad(a64, b64))
+        assert type(ours) is float and abs(ours - ref) <= math.ulp(ref), (a, b)
         assert _same_float(wrap_2pi(a), wrap_2pi(a64)), a
 
 
