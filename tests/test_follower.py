@@ -93,7 +93,7 @@ def test_a_master_refused_brake_after_its_mission_lands_at_once_and_the_swarm_wi
     hover = result.master[result.master["phase"] == "hover"]
     assert hover["t_s"].max() - hover["t_s"].min() < 0.5  # no settle_s hover
     refused = [r.getMessage() for r in caplog.records if "BRAKE after the mission failed" in r.getMessage()]
-    assert len(refused) == 1 and "GCS entry disabled" in refused[0], refused
+    assert len(refused) == 1 and "GCS entry disabled (FLTMODE_GCSBLOCK)" in refused[0], refused  # 2 chunks
     assert result.master["alt_rel_m"].iloc[-1] < 0.5 and result.followers["2"]["alt_rel_m"].iloc[-1] < 0.5
     assert _phases(result.followers["2"])[-3:] == ["to_landing_slot", "landing", "landed"]
 

@@ -88,6 +88,10 @@ def _has_fix(msg: Any) -> bool:
     return not (msg.lat == 0 and msg.lon == 0)
 
 
+STATUSTEXT_CHUNK_BYTES = 50
+"""STATUSTEXT.text's size: a chunk this long is followed by another of the same text."""
+STATUSTEXT_MAX_CHUNKS = 6
+"""At most this many chunks make one text (ArduPilot formats at most 255 characters)."""
 ATTITUDE_MAX_AGE_S = 1.0
 """An ATTITUDE older than this no longer gives the heading rate (:attr:`Vehicle.heading_rate_rad_s`)."""
 
@@ -221,6 +225,7 @@ class VehicleTelemetry:
         self.link = link
         """The MAVLink link under this vehicle."""
         self._statustexts: list[tuple[float, int, str]] = []
+        self._statustext_chunks: dict[int, dict[int, str]] = {}  # a long text's chunks so far, by id
         link.on("STATUSTEXT", self._on_statustext)
         self._heading_filter = HeadingRateFilter()
         link.on("GLOBAL_POSITION_INT", self._on_global_position)
@@ -229,7 +234,28 @@ class VehicleTelemetry:
         return asyncio.get_running_loop().time()
 
     def _on_statustext(self, msg: Any) -> None:
-        self._statustexts.append((self._now_s(), int(msg.severity), str(msg.text)))
+        """Keep the latest 32 texts, a long one put back together from its chunks (MAVLink 2's id and
+        chunk_seq, as ArduPilot's ``GCS::send_textv`` sends a text over 50 bytes: the last chunk is shorter).
+        A text whose last chunk was lost is kept as far as it came, with "…", once another text starts."""
+        text, text_id = str(msg.text), int(getattr(msg, "id", 0) or 0)
+        for other in [k for k in self._statustext_chunks if k != text_id]:
+            self._keep_statustext(
+                int(msg.severity), self._join_chunks(self._statustext_chunks.pop(other)) + "…"
+            )
+        if text_id:
+            chunks = self._statustext_chunks.setdefault(text_id, {})
+            chunks[int(getattr(msg, "chunk_seq", 0))] = text
+            if len(text.encode()) >= STATUSTEXT_CHUNK_BYTES and len(chunks) < STATUSTEXT_MAX_CHUNKS:
+                return  # more to come
+            text = self._join_chunks(self._statustext_chunks.pop(text_id))
+        self._keep_statustext(int(msg.severity), text)
+
+    @staticmethod
+    def _join_chunks(chunks: dict[int, str]) -> str:
+        return "".join(chunks[seq] for seq in sorted(chunks))
+
+    def _keep_statustext(self, severity: int, text: str) -> None:
+        self._statustexts.append((self._now_s(), severity, text))
         del self._statustexts[:-32]
 
     def _on_global_position(self, msg: Any) -> None:

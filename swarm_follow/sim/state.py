@@ -53,6 +53,10 @@ class CopterMode(IntEnum):
     FOLLOW = 23
 
 
+STATUSTEXT_MAX_CHARS = 255
+"""The longest text ArduPilot formats for a STATUSTEXT (``GCS::send_textv``'s 256-byte buffer)."""
+STATUSTEXT_CHUNK_CHARS = 50
+"""STATUSTEXT.text's size: a longer text goes out in chunks of it (MAVLink 2's id and chunk_seq)."""
 SEVERITY_CRITICAL = 2
 SEVERITY_WARNING = 4
 SEVERITY_NOTICE = 5
@@ -67,6 +71,8 @@ class CopterError(ValueError):
 class StatusText:
     severity: int
     text: str
+    id: int = 0
+    """STATUSTEXT.id: 0 for a text that fits one message (50 characters), else the number its chunks share."""
 
 
 @dataclass
@@ -148,6 +154,7 @@ class CopterState:
         """The vehicle's state at boot (after its parameters): every attribute the parts share."""
         self.rng = np.random.default_rng(self.seed)
         self.time_s = 0.0
+        self._statustext_id = 0
         # true state
         self.pos = [0.0, 0.0, 0.0]
         self.vel = [0.0, 0.0, 0.0]
@@ -222,7 +229,12 @@ class CopterState:
             listener(event)
 
     def _text(self, severity: int, text: str) -> None:
-        self._emit(StatusText(severity, text[:50]))
+        text = text[:STATUSTEXT_MAX_CHARS]
+        text_id = 0
+        if len(text.encode()) > STATUSTEXT_CHUNK_CHARS:  # GCS::send_textv: a new id, 1..65535, per long text
+            self._statustext_id = self._statustext_id % 65535 + 1
+            text_id = self._statustext_id
+        self._emit(StatusText(severity, text, text_id))
 
     @property
     def altitude_rel_m(self) -> float:

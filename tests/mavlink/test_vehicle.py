@@ -156,6 +156,27 @@ def test_refused_arm_and_mode_give_clear_errors() -> None:
     fly(body, ready_delay_s=5.0)
 
 
+def test_long_statustexts_come_whole_from_their_chunks() -> None:
+    """ArduPilot sends a text over 50 bytes as chunks sharing an id (``GCS::send_textv``): the vehicle joins
+    them, whether the last chunk is short or empty (the text fills its chunks); a text whose last chunk was
+    lost is kept as far as it came, marked, when the next text starts."""
+    texts = ["PreArm: short", "x" * 49 + "yz" + "w" * 15, "a" * 100, "b" * 255]
+
+    async def body(vehicle: Vehicle, world: SimWorld) -> None:
+        start = len(vehicle._statustexts)
+        for text in texts:
+            world.vehicles[0]._text(mavlink.MAV_SEVERITY_WARNING, text)
+        await asyncio.sleep(0.5)
+        assert [t[2] for t in vehicle._statustexts[start:]] == texts
+        assert vehicle.last_statustext == "b" * 255
+        # a lost last chunk: id 7's second chunk never comes; the next text (whole or chunked) flushes it
+        vehicle._on_statustext(mavlink.MAVLink_statustext_message(4, b"c" * 50, 7, 0))
+        vehicle._on_statustext(mavlink.MAVLink_statustext_message(4, b"next", 0, 0))
+        assert [t[2] for t in vehicle._statustexts[-2:]] == ["c" * 50 + "…", "next"]
+
+    fly(body)
+
+
 def test_commands_are_retried_over_a_lossy_transport() -> None:
     dropper: list[DropOutgoing] = []
 

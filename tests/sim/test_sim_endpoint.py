@@ -226,8 +226,13 @@ def test_fltmode_gcsblock_refuses_a_blocked_mode_from_the_gcs_only() -> None:
         gcs.send(M.MAVLink_set_mode_message(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.BRAKE))
         ack = await gcs.wait_for("COMMAND_ACK", since=gcs.mark())
         assert ack.result == M.MAV_RESULT_FAILED and world.truth(0).mode == CopterMode.GUIDED
-        texts = [m.text for m in gcs.received[start:] if m.get_type() == "STATUSTEXT"]
-        assert texts == ["Mode change to BRAKE failed: GCS entry disabled (F"] * 2, texts  # 50 characters
+        # 66 characters: two chunks (GCS::send_textv), 50 and 16, sharing an id, a new one per text
+        chunks = [(m.text, m.id, m.chunk_seq) for m in gcs.received[start:] if m.get_type() == "STATUSTEXT"]
+        first, second = chunks[0][1], chunks[2][1]
+        assert chunks == [
+            ("Mode change to BRAKE failed: GCS entry disabled (F", first, 0), ("LTMODE_GCSBLOCK)", first, 1),
+            ("Mode change to BRAKE failed: GCS entry disabled (F", second, 0), ("LTMODE_GCSBLOCK)", second, 1),
+        ] and 0 < first < second, chunks  # fmt: skip
         assert await gcs.set_mode(CopterMode.GUIDED) == M.MAV_RESULT_ACCEPTED  # the current mode: always
         assert await gcs.set_mode(CopterMode.LOITER) == M.MAV_RESULT_ACCEPTED  # bit 5 is clear
         world.vehicles[0].set_param("FLTMODE_GCSBLOCK", 0)

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from swarm_follow.mavlink.codec import FastMAVLink
 from swarm_follow.mavlink.connection import BufferedStreamFile, ByteStream
 from swarm_follow.sim.copter import SimCopter
+from swarm_follow.sim.state import STATUSTEXT_CHUNK_CHARS
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +61,18 @@ class Channel:
             self.mav.send(msg)
         except Exception:
             log.exception("error sending %s", msg.get_type())
+
+    def send_text(self, severity: int, text: str, text_id: int = 0) -> None:
+        """A STATUSTEXT as ``GCS::send_textv`` sends it: one message, or (``text_id`` > 0, the text longer
+        than 50 bytes) chunks of 50 with that id and chunk_seq 0, 1, ...; the last one shorter, empty if
+        the text fills its chunks exactly, so a receiver knows it has the whole text."""
+        data = text.encode()
+        if not text_id:
+            self.send(M.MAVLink_statustext_message(severity, data[:STATUSTEXT_CHUNK_CHARS], 0, 0))
+            return
+        for seq in range(len(data) // STATUSTEXT_CHUNK_CHARS + 1):
+            chunk = data[seq * STATUSTEXT_CHUNK_CHARS : (seq + 1) * STATUSTEXT_CHUNK_CHARS]
+            self.send(M.MAVLink_statustext_message(severity, chunk, text_id, seq))
 
     def _for_us(self, msg: Any, component: bool = True) -> bool:
         ts = getattr(msg, "target_system", 0)

@@ -140,7 +140,7 @@ class MavlinkEndpoint(Commands, ParamProtocol, MissionProtocol):
 
     def _on_copter_event(self, event: CopterEvent) -> None:
         if isinstance(event, StatusText):
-            self.send(M.MAVLink_statustext_message(event.severity, event.text.encode()[:50], 0, 0))
+            self.send_text(event.severity, event.text, event.id)
         elif isinstance(event, MissionItemReached):
             self.send(M.MAVLink_mission_item_reached_message(event.seq))
         elif isinstance(event, MissionCurrentChanged):

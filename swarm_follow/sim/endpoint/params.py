@@ -39,7 +39,7 @@ class ParamProtocol(Channel):
         if not self._for_us(msg):
             return
         for text in BANNER:  # ArduPilot sends its banner first ("a convenient way to get extra information")
-            self.send(M.MAVLink_statustext_message(M.MAV_SEVERITY_INFO, text.encode(), 0, 0))
+            self.send_text(M.MAV_SEVERITY_INFO, text)
         for i, name in enumerate(self._param_names()):
             self._send_param(name, i)
 
