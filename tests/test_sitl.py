@@ -97,6 +97,16 @@ def test_defaults_are_copter_parm_then_project_files(
     assert find_copter_defaults(_fake_binary(tmp_path / "elsewhere/arducopter")) == sorted(
         PROJECT_SITL_DIR.glob("*.parm")
     )
+    # installed outside a tree: PREFIX/bin/arducopter with PREFIX/share/ardupilot/copter.parm
+    installed = _fake_binary(tmp_path / "prefix/bin/arducopter")
+    assert find_copter_defaults(installed) == sorted(PROJECT_SITL_DIR.glob("*.parm"))  # no copter.parm yet
+    installed_parm = tmp_path / "prefix/share/ardupilot/copter.parm"
+    installed_parm.parent.mkdir(parents=True)
+    installed_parm.write_text("FRAME_CLASS 1\n")
+    assert find_copter_defaults(installed)[0] == installed_parm
+    (tmp_path / "links/bin").mkdir(parents=True)
+    (tmp_path / "links/bin/arducopter").symlink_to(installed)  # a link elsewhere: the link's target's prefix
+    assert find_copter_defaults(tmp_path / "links/bin/arducopter")[0] == installed_parm
 
 
 def test_project_param_file_and_parser(tmp_path: Path) -> None:

@@ -28,6 +28,8 @@ DEFAULT_ARDUPILOT_ROOTS = (Path("/opt/ardupilot"),)
 """Where ArduPilot trees are looked for when ``ARDUPILOT_HOME`` is not set (for ``copter.parm``)."""
 BINARY_IN_TREE = Path("build/sitl/bin/arducopter")
 COPTER_DEFAULTS_IN_TREE = Path("Tools/autotest/default_params/copter.parm")
+COPTER_DEFAULTS_INSTALLED = Path("share/ardupilot/copter.parm")
+"""Where an installed SITL's ``copter.parm`` is looked for, under the prefix of its ``bin/arducopter``."""
 PROJECT_SITL_DIR = Path(__file__).resolve().parents[2] / "sitl"
 """The project's ``sitl/`` folder (param files, locations, README)."""
 INSTALL_HINT = (
@@ -119,14 +121,29 @@ def project_param_files() -> list[Path]:
 
 
 def find_copter_defaults(binary: Path | None = None) -> list[Path]:
-    """``--defaults`` files in order: ArduPilot's ``copter.parm`` (if an ArduPilot tree is found), then the
-    project's ``sitl/*.parm`` (later files override earlier ones)."""
+    """``--defaults`` files in order: ArduPilot's ``copter.parm`` (from an ArduPilot tree, or installed beside
+    the binary: :func:`installed_copter_defaults`), then the project's ``sitl/*.parm`` (later files override
+    earlier ones)."""
     out: list[Path] = []
     root = find_ardupilot_root(binary)
     if root is not None:
         out.append(root / COPTER_DEFAULTS_IN_TREE)
+    elif (installed := installed_copter_defaults(binary)) is not None:
+        out.append(installed)
     out.extend(project_param_files())
     return out
+
+
+def installed_copter_defaults(binary: Path | None) -> Path | None:
+    """``copter.parm`` installed with a binary outside its tree: ``PREFIX/share/ardupilot/copter.parm`` for
+    ``PREFIX/bin/arducopter`` (e.g. /usr/local), the link followed; None when there is none."""
+    if binary is None:
+        return None
+    for path in dict.fromkeys((Path(binary).absolute(), Path(binary).resolve())):
+        candidate = path.parent.parent / COPTER_DEFAULTS_INSTALLED
+        if path.parent.name == "bin" and candidate.is_file():
+            return candidate
+    return None
 
 
 def parse_param_file(path: Path) -> dict[str, float]:
