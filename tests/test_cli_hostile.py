@@ -136,25 +136,27 @@ def test_connection_failures_are_one_line_errors(tmp_path: Path) -> None:
         assert connect in errors[0]
 
 
-def test_a_vehicle_that_refuses_the_node_mid_start_is_one_error_line_not_a_traceback(tmp_path: Path) -> None:
+def test_a_vehicle_that_refuses_the_node_mid_start_is_one_error_line_not_a_traceback(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     """An autopilot that refuses GUIDED from a GCS (FLTMODE_GCSBLOCK bit 4): the scripted master cannot take
-    off. Its node process ends with exit code 1 and one line saying why, where it printed a traceback."""
+    off. Its node ends with exit code 1 and one line saying why, where it printed a traceback."""
     port = free_base_port(1)
     sim = subprocess.Popen([sys.executable, "-m", "swarm_follow", "sim", "--base-port", str(port),
                             "--ready-delay", "0", "--param", "FLTMODE_GCSBLOCK=16"],
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        node = subprocess.run([sys.executable, "-m", "swarm_follow", *MASTER[:2], "--connect",
-                               f"tcp:127.0.0.1:{port}", "--broadcast", f"127.255.255.255:{free_udp_port()}", "--mission", "square"],
-                              capture_output=True, text=True, timeout=60, cwd=tmp_path)  # fmt: skip
+        code = main([*MASTER[:2], "--connect", f"tcp:127.0.0.1:{port}", "--broadcast",
+                     f"127.255.255.255:{free_udp_port()}", "--mission", "square"])  # fmt: skip
     finally:
         sim.send_signal(signal.SIGINT)
         sim.communicate(timeout=30)
-    assert node.returncode == 1, node.stderr
-    assert "Traceback" not in node.stderr, node.stderr
-    errors = [line for line in node.stderr.splitlines() if "error" in line.lower()]
-    assert len(errors) == 1 and errors[0].startswith("swarm-follow: error: master: "), node.stderr
-    assert "GUIDED" in errors[0] and "GCS entry disabled" in errors[0], errors[0]
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "Traceback" not in err, err
+    errors = [line for line in err.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and errors[0].startswith("swarm-follow: error: master: "), err
+    assert "GUIDED" in errors[0] and "GCS entry disabled (FLTMODE_GCSBLOCK)" in errors[0], errors[0]
 
 
 def test_an_unwritable_log_folder_is_refused_before_flying(
