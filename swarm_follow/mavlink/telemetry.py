@@ -225,7 +225,7 @@ class VehicleTelemetry:
         self.link = link
         """The MAVLink link under this vehicle."""
         self._statustexts: list[tuple[float, int, str]] = []
-        self._statustext_chunks: dict[int, dict[int, str]] = {}  # a long text's chunks so far, by id
+        self._statustext_chunks: dict[int, tuple[int, dict[int, str]]] = {}  # by id: severity, chunks so far
         link.on("STATUSTEXT", self._on_statustext)
         self._heading_filter = HeadingRateFilter()
         link.on("GLOBAL_POSITION_INT", self._on_global_position)
@@ -237,18 +237,17 @@ class VehicleTelemetry:
         """Keep the latest 32 texts, a long one put back together from its chunks (MAVLink 2's id and
         chunk_seq, as ArduPilot's ``GCS::send_textv`` sends a text over 50 bytes: the last chunk is shorter).
         A text whose last chunk was lost is kept as far as it came, with "…", once another text starts."""
-        text, text_id = str(msg.text), int(getattr(msg, "id", 0) or 0)
+        text, text_id, severity = str(msg.text), int(getattr(msg, "id", 0) or 0), int(msg.severity)
         for other in [k for k in self._statustext_chunks if k != text_id]:
-            self._keep_statustext(
-                int(msg.severity), self._join_chunks(self._statustext_chunks.pop(other)) + "…"
-            )
+            other_severity, chunks = self._statustext_chunks.pop(other)
+            self._keep_statustext(other_severity, self._join_chunks(chunks) + "…")
         if text_id:
-            chunks = self._statustext_chunks.setdefault(text_id, {})
+            _, chunks = self._statustext_chunks.setdefault(text_id, (severity, {}))
             chunks[int(getattr(msg, "chunk_seq", 0))] = text
             if len(text.encode()) >= STATUSTEXT_CHUNK_BYTES and len(chunks) < STATUSTEXT_MAX_CHUNKS:
                 return  # more to come
-            text = self._join_chunks(self._statustext_chunks.pop(text_id))
-        self._keep_statustext(int(msg.severity), text)
+            text = self._join_chunks(self._statustext_chunks.pop(text_id)[1])
+        self._keep_statustext(severity, text)
 
     @staticmethod
     def _join_chunks(chunks: dict[int, str]) -> str:

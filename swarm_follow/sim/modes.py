@@ -41,32 +41,7 @@ MODES_NEEDING_POSITION = frozenset(
         CopterMode.BRAKE,
     }
 )
-GCS_BLOCKABLE_MODES = (
-    0,
-    1,
-    2,
-    3,
-    4,
-    5,
-    7,
-    11,
-    13,
-    14,
-    15,
-    16,
-    17,
-    18,
-    19,
-    20,
-    21,
-    22,
-    23,
-    24,
-    25,
-    26,
-    27,
-    28,
-)
+GCS_BLOCKABLE_MODES = (0, 1, 2, 3, 4, 5, 7, 11, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28)  # fmt: skip
 """FLTMODE_GCSBLOCK's bits, in order: the Copter mode number each bit blocks (``Copter::gcs_mode_enabled`` in
 ArduCopter/mode.cpp: STABILIZE, ACRO, ALT_HOLD, AUTO, GUIDED, LOITER, CIRCLE, DRIFT, SPORT, FLIP, AUTOTUNE,
 POSHOLD, BRAKE, ...); LAND and RTL have no bit."""
@@ -130,13 +105,13 @@ class ModeMachine(AutoMission):
         FLTMODE_GCSBLOCK bit is set (``Copter::set_mode`` with ``ModeReason::GCS_COMMAND``); the current mode
         is always accepted, as there."""
         blocked = int(self.params["FLTMODE_GCSBLOCK"])
-        if mode in SUPPORTED_MODES and mode != self.mode and mode in GCS_BLOCKABLE_MODES and blocked:
+        bit = GCS_BLOCKABLE_MODES.index(mode) if mode in GCS_BLOCKABLE_MODES else None
+        if bit is not None and blocked >> bit & 1 and mode != self.mode and mode in SUPPORTED_MODES:
             name = CopterMode(mode).name
-            if blocked >> GCS_BLOCKABLE_MODES.index(mode) & 1:
-                self._text(
-                    SEVERITY_WARNING, f"Mode change to {name} failed: GCS entry disabled (FLTMODE_GCSBLOCK)"
-                )
-                return False
+            self._text(
+                SEVERITY_WARNING, f"Mode change to {name} failed: GCS entry disabled (FLTMODE_GCSBLOCK)"
+            )
+            return False
         return self.set_mode(mode)
 
     def arm(self, force: bool = False) -> bool:

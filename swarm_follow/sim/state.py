@@ -55,7 +55,7 @@ class CopterMode(IntEnum):
 
 STATUSTEXT_MAX_CHARS = 255
 """The longest text ArduPilot formats for a STATUSTEXT (``GCS::send_textv``'s 256-byte buffer)."""
-STATUSTEXT_CHUNK_CHARS = 50
+STATUSTEXT_CHUNK_BYTES = 50
 """STATUSTEXT.text's size: a longer text goes out in chunks of it (MAVLink 2's id and chunk_seq)."""
 SEVERITY_CRITICAL = 2
 SEVERITY_WARNING = 4
@@ -231,7 +231,7 @@ class CopterState:
     def _text(self, severity: int, text: str) -> None:
         text = text[:STATUSTEXT_MAX_CHARS]
         text_id = 0
-        if len(text.encode()) > STATUSTEXT_CHUNK_CHARS:  # GCS::send_textv: a new id, 1..65535, per long text
+        if len(text.encode()) > STATUSTEXT_CHUNK_BYTES:  # GCS::send_textv: a new id, 1..65535, per long text
             self._statustext_id = self._statustext_id % 65535 + 1
             text_id = self._statustext_id
         self._emit(StatusText(severity, text, text_id))

@@ -171,8 +171,8 @@ def test_long_statustexts_come_whole_from_their_chunks() -> None:
         assert vehicle.last_statustext == "b" * 255
         # a lost last chunk: id 7's second chunk never comes; the next text (whole or chunked) flushes it
         vehicle._on_statustext(mavlink.MAVLink_statustext_message(4, b"c" * 50, 7, 0))
-        vehicle._on_statustext(mavlink.MAVLink_statustext_message(4, b"next", 0, 0))
-        assert [t[2] for t in vehicle._statustexts[-2:]] == ["c" * 50 + "…", "next"]
+        vehicle._on_statustext(mavlink.MAVLink_statustext_message(6, b"next", 0, 0))
+        assert [t[1:] for t in vehicle._statustexts[-2:]] == [(4, "c" * 50 + "…"), (6, "next")]
 
     fly(body)
 

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from swarm_follow.mavlink.codec import FastMAVLink
 from swarm_follow.mavlink.connection import BufferedStreamFile, ByteStream
 from swarm_follow.sim.copter import SimCopter
-from swarm_follow.sim.state import STATUSTEXT_CHUNK_CHARS
+from swarm_follow.sim.state import STATUSTEXT_CHUNK_BYTES
 
 log = logging.getLogger(__name__)
 
@@ -68,10 +68,10 @@ class Channel:
         the text fills its chunks exactly, so a receiver knows it has the whole text."""
         data = text.encode()
         if not text_id:
-            self.send(M.MAVLink_statustext_message(severity, data[:STATUSTEXT_CHUNK_CHARS], 0, 0))
+            self.send(M.MAVLink_statustext_message(severity, data[:STATUSTEXT_CHUNK_BYTES], 0, 0))
             return
-        for seq in range(len(data) // STATUSTEXT_CHUNK_CHARS + 1):
-            chunk = data[seq * STATUSTEXT_CHUNK_CHARS : (seq + 1) * STATUSTEXT_CHUNK_CHARS]
+        for seq in range(len(data) // STATUSTEXT_CHUNK_BYTES + 1):
+            chunk = data[seq * STATUSTEXT_CHUNK_BYTES : (seq + 1) * STATUSTEXT_CHUNK_BYTES]
             self.send(M.MAVLink_statustext_message(severity, chunk, text_id, seq))
 
     def _for_us(self, msg: Any, component: bool = True) -> bool:
