@@ -124,12 +124,12 @@ def test_a_gust_out_of_the_fence_brakes_then_returns_home_or_returns_at_once_whe
     assert distance_m.max() > 85.0 and distance_m.iloc[-1] < 15.0 and df["alt_rel_m"].iloc[-1] < 0.5  # home
     messages = [r.getMessage() for r in caplog.records if r.name == "swarm_follow.follower"]
     assert messages[0] == "follower 2 outside the fence: braking, then RTL", messages
-    breach = df[df["phase"] == "fence_breach"]
     if brake_refused:
         assert _phases(df) == ["following", "landing", "landed"]
         assert len(messages) == 2 and "BRAKE failed" in messages[1] and "RTL at once" in messages[1], messages
     else:
         assert _phases(df) == ["following", "fence_breach", "landing", "landed"]
+        breach = df[df["phase"] == "fence_breach"]
         assert 1.9 <= breach["t_s"].max() - breach["t_s"].min() <= 2.2 and len(messages) == 1, messages
 
 

@@ -69,6 +69,38 @@ needs_sitl_command = pytest.mark.skipif(
 )
 
 
+# ------------------------------------------------------------------------------------------ refusals
+async def test_a_mode_blocked_by_fltmode_gcsblock_is_refused_alike_with_the_whole_text(
+    backend: str, swarm_backend: Callable[..., object]
+) -> None:
+    """FLTMODE_GCSBLOCK refuses BRAKE (bit 12), then GUIDED (bit 4), from a GCS: MAV_RESULT_FAILED and
+    ArduCopter's 66-character STATUSTEXT in two chunks sharing an id, which the vehicle joins into the
+    refusal; LAND (no bit) is taken. The embedded simulator's refusal is checked against SITL's here."""
+    from swarm_follow.mavlink.errors import CommandRefused
+    from swarm_follow.mavlink.vehicle import Vehicle
+    from swarm_follow.nodes.common import request_telemetry
+
+    swarm = await swarm_backend(1, speedup=10.0)  # type: ignore[operator]
+    assert isinstance(swarm, BackendSwarm)
+    async with Vehicle.connect(swarm.connections[0], connect_timeout_s=10.0) as vehicle:
+        await request_telemetry(vehicle)
+        await vehicle.wait_ready(timeout_s=20.0)
+        chunks: list[tuple[str, int, int]] = []
+        vehicle.link.on("STATUSTEXT", lambda m: chunks.append((m.text, m.id, m.chunk_seq)))
+        for mode, bit in (("BRAKE", 12), ("GUIDED", 4)):
+            assert await vehicle.set_param("FLTMODE_GCSBLOCK", 1 << bit) == 1 << bit
+            mark = len(chunks)
+            with pytest.raises(CommandRefused) as refused:
+                await vehicle.set_mode(mode)
+            text = f"Mode change to {mode} failed: GCS entry disabled (FLTMODE_GCSBLOCK)"
+            assert refused.value.result_name == "MAV_RESULT_FAILED" and refused.value.statustext == text
+            chunked = [c for c in chunks[mark:] if c[1] != 0]  # other texts (EKF, GPS) come whole
+            assert [(t, seq) for t, _, seq in chunked] == [(text[:50], 0), (text[50:], 1)], chunks
+            assert chunked[0][1] == chunked[1][1]
+        await vehicle.set_mode("LAND")
+        assert vehicle.mode_name == "LAND"
+
+
 # ------------------------------------------------------------------------------------------ loop model
 async def test_velocity_step_response(backend: str, swarm_backend: Callable[..., object]) -> None:
     """1 m/s and 4 m/s GUIDED steps: the fitted lag/delay and the GUID_TIMEOUT stop, on each backend.

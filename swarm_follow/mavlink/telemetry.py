@@ -92,6 +92,13 @@ STATUSTEXT_CHUNK_BYTES = 50
 """STATUSTEXT.text's size: a chunk this long is followed by another of the same text."""
 STATUSTEXT_MAX_CHUNKS = 6
 """At most this many chunks make one text (ArduPilot formats at most 255 characters)."""
+
+
+def ends_a_text(msg: Any) -> bool:
+    """A STATUSTEXT that is a whole text (id 0) or the last chunk of one (shorter than a full chunk)."""
+    return not getattr(msg, "id", 0) or len(str(msg.text).encode()) < STATUSTEXT_CHUNK_BYTES
+
+
 ATTITUDE_MAX_AGE_S = 1.0
 """An ATTITUDE older than this no longer gives the heading rate (:attr:`Vehicle.heading_rate_rad_s`)."""
 
@@ -244,7 +251,7 @@ class VehicleTelemetry:
         if text_id:
             _, chunks = self._statustext_chunks.setdefault(text_id, (severity, {}))
             chunks[int(getattr(msg, "chunk_seq", 0))] = text
-            if len(text.encode()) >= STATUSTEXT_CHUNK_BYTES and len(chunks) < STATUSTEXT_MAX_CHUNKS:
+            if not ends_a_text(msg) and len(chunks) < STATUSTEXT_MAX_CHUNKS:
                 return  # more to come
             text = self._join_chunks(self._statustext_chunks.pop(text_id)[1])
         self._keep_statustext(severity, text)

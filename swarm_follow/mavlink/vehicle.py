@@ -70,12 +70,12 @@ from swarm_follow.mavlink.telemetry import (
     COPTER_MODES,
     EKF_BAD_FLAGS,
     EKF_REQUIRED_FLAGS,
-    STATUSTEXT_CHUNK_BYTES,
     STREAM_MESSAGES,
     HeadingRateFilter,
     Home,
     Position,
     Readiness,
+    ends_a_text,
     mode_name,
     mode_number,
 )
@@ -119,11 +119,6 @@ class NotReady(VehicleTimeout):
         super().__init__(f"vehicle not ready after {timeout_s:g} s: {'; '.join(missing)}")
         self.missing = list(missing)
         """The readiness checks that had not passed."""
-
-
-def _ends_a_text(msg: Any) -> bool:
-    """A STATUSTEXT that is a whole text or the last chunk of one (shorter than a full chunk)."""
-    return not getattr(msg, "id", 0) or len(str(msg.text).encode()) < STATUSTEXT_CHUNK_BYTES
 
 
 def _check_message_rates(rates_hz: Mapping[str, float]) -> None:
@@ -270,7 +265,7 @@ class Vehicle(GuidedTargets):
         texts = [t for t in self._statustexts if t[0] >= since_s]
         if not texts:
             with contextlib.suppress(VehicleTimeout, LinkClosed):
-                await self.link.wait_for("STATUSTEXT", _ends_a_text, timeout_s=wait_s)
+                await self.link.wait_for("STATUSTEXT", ends_a_text, timeout_s=wait_s)
                 return self._statustexts[-1][2] if self._statustexts else None
             return None
         warnings = [t for t in texts if t[1] <= mavlink.MAV_SEVERITY_WARNING]
