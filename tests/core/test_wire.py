@@ -6,6 +6,7 @@ import dataclasses
 import math
 import random
 import struct
+from collections.abc import Sequence
 
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -279,6 +280,74 @@ def test_decode_rejects_non_bytes_with_wire_error() -> None:
     for bad in (None, "SF" * 36, 72, [0] * 72):
         with pytest.raises(WireError, match="bytes"):
             decode(bad)  # type: ignore[arg-type]
+
+
+_CHECKED_FIELDS = (
+    "role", "sysid", "slot_index", "reserved", "seq", "time_boot_ms", "utc_us", "lat_e7", "lon_e7",
+    *FLOAT_LIMITS, "flags", "rx_rate_hz", "rx_loss_pct",
+)  # fmt: skip
+
+
+def _edges(name: str) -> Sequence[object]:
+    """Values of one field at and just beyond its valid range (and what the struct can hold beyond that)."""
+    if name in FLOAT_LIMITS:
+        limit = FLOAT_LIMITS[name]
+        return [0.0, limit, -limit, f32(limit * 1.0001), -f32(limit * 1.0001), math.nan, math.inf, -math.inf]
+    return {
+        "role": [0, 1, 2, 3, 255],
+        "sysid": [0, 1, 255],
+        "slot_index": [0, 255],
+        "reserved": [1, 255],
+        "seq": [0, 2**32 - 1],
+        "time_boot_ms": [0, 2**32 - 1],
+        "utc_us": [0, 2**64 - 1],
+        "lat_e7": [900_000_000, -900_000_000, 900_000_001, -900_000_001, 2**31 - 1, -(2**31)],
+        "lon_e7": [1_800_000_000, -1_800_000_000, 1_800_000_001, -1_800_000_001, 2**31 - 1, -(2**31)],
+        "flags": [0, 0x02, 0x7F, 0x80, 0x82, 0xFFFF],
+        "rx_rate_hz": [0, 255],
+        "rx_loss_pct": [0, 100, 101, 254, 255],
+    }[name]
+
+
+@st.composite
+def raw_fields(draw: st.DrawFn) -> dict[str, object]:
+    """The fields of a valid packet with up to two of them moved to (or beyond) the edge of their range."""
+    packet = as_float32(draw(packets()))
+    fields: dict[str, object] = {
+        name: getattr(packet, name) for name in _CHECKED_FIELDS if name != "reserved"
+    }
+    fields["role"], fields["flags"], fields["reserved"] = int(packet.role), int(packet.flags), 0
+    fields["rx_rate_hz"] = draw(st.integers(0, 255))
+    fields["rx_loss_pct"] = draw(st.one_of(st.integers(0, 100), st.just(255)))
+    for name in draw(st.lists(st.sampled_from(_CHECKED_FIELDS), max_size=2)):
+        fields[name] = draw(st.sampled_from(_edges(name)))
+    return fields
+
+
+@settings(max_examples=3_000, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+@given(raw_fields())
+def test_decoding_a_packets_fields_agrees_with_the_packets_own_checks(fields: dict[str, object]) -> None:
+    """decode builds a valid packet without the dataclass's per-field checks: for any bytes the struct can
+    hold it must give exactly the packet the checked constructor gives (same values, same types), and reject
+    exactly what that constructor rejects."""
+    data = struct.pack("<2sBBBBBBIIQii9fHBB", MAGIC, VERSION, 0, *(fields[name] for name in _CHECKED_FIELDS))
+    unpacked = dict(zip(_CHECKED_FIELDS, struct.unpack("<2sBBBBBBIIQii9fHBB", data)[3:], strict=True))
+    reserved = unpacked.pop("reserved")
+    try:
+        if reserved or unpacked["role"] not in (1, 2):
+            raise ValueError("reserved byte or unknown role")
+        checked: StatePacket | None = StatePacket(**unpacked)
+    except ValueError:
+        checked = None
+    if checked is None:
+        with pytest.raises(WireError):
+            decode(data)
+        return
+    decoded = decode(data)
+    assert decoded == checked
+    for name in unpacked:
+        assert type(getattr(decoded, name)) is type(getattr(checked, name)), name
+    assert decode(encode(decoded)) == decoded
 
 
 def test_decode_accepts_bytearray_and_memoryview() -> None:

@@ -9,6 +9,7 @@ import math
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
+from typing import Any
 
 MAGIC = b"SF"
 VERSION = 3
@@ -278,6 +279,64 @@ def encode(packet: StatePacket, key: bytes | None = None) -> bytes:
     return body + _tag(_check_key(key), body)
 
 
+_ROLES = Role._value2member_map_
+_FLOAT_LIMIT_VALUES = tuple(FLOAT_LIMITS.values())
+_FLAGS_BY_VALUE: dict[int, Flags] = {}
+"""Each flags value met so far, as its :class:`Flags` member (a packet's flags take a handful of values)."""
+
+
+def _valid_packet_or_none(fields: tuple[Any, ...]) -> StatePacket | None:
+    """The packet of ``_STRUCT``'s unpacked ``fields`` when every field is valid, built without the
+    dataclass's per-field checks; None for anything else, which :func:`decode` then builds the checked way
+    (so that its error names the field). The checks are :meth:`StatePacket._valid_fast`'s, on the values
+    the struct gives: its integers are already Python ints within their C type's range, its floats Python
+    floats (a float32 widened)."""
+    (_, _, _, role, sysid, slot_index, reserved8, seq, time_boot_ms, utc_us, lat_e7, lon_e7,
+     alt, vel_n, vel_e, vel_d, heading, heading_rate, acc_n, acc_e, acc_d,
+     flags, rx_rate_hz, rx_loss_pct) = fields  # fmt: skip
+    if not (
+        role in _ROLES
+        and sysid  # 1..255
+        and not reserved8
+        and not flags & ~_FLAGS_ALL
+        and -_LAT_E7_MAX <= lat_e7 <= _LAT_E7_MAX
+        and -_LON_E7_MAX <= lon_e7 <= _LON_E7_MAX
+        and (rx_loss_pct <= 100 or rx_loss_pct == RX_LOSS_UNKNOWN)
+        and (flags & _ACCEL_VALID_BIT or not (acc_n or acc_e or acc_d))
+    ):
+        return None
+    for value, limit in zip(fields[12:21], _FLOAT_LIMIT_VALUES, strict=True):
+        if not -limit <= value <= limit:  # NaN fails both comparisons
+            return None
+    flags_member = _FLAGS_BY_VALUE.get(flags)
+    if flags_member is None:
+        flags_member = _FLAGS_BY_VALUE[flags] = Flags(flags)
+    packet = object.__new__(StatePacket)
+    packet.__dict__.update(
+        sysid=sysid,
+        role=_ROLES[role],
+        seq=seq,
+        time_boot_ms=time_boot_ms,
+        utc_us=utc_us,
+        lat_e7=lat_e7,
+        lon_e7=lon_e7,
+        alt_rel_m=alt,
+        vel_n_m_s=vel_n,
+        vel_e_m_s=vel_e,
+        vel_d_m_s=vel_d,
+        heading_rad=heading,
+        heading_rate_rad_s=heading_rate,
+        acc_n_m_s2=acc_n,
+        acc_e_m_s2=acc_e,
+        acc_d_m_s2=acc_d,
+        flags=flags_member,
+        slot_index=slot_index,
+        rx_rate_hz=rx_rate_hz,
+        rx_loss_pct=rx_loss_pct,
+    )
+    return packet
+
+
 def decode(
     data: bytes | bytearray | memoryview, key: bytes | None = None, *, require_tag: bool | None = None
 ) -> StatePacket:
@@ -325,6 +384,9 @@ def decode(
     elif require_tag:
         raise WireError("packet is not tagged but a tag is required")
     fields = _STRUCT.unpack_from(data)
+    packet = _valid_packet_or_none(fields)
+    if packet is not None:
+        return packet
     (_, _, _, role, sysid, slot_index, reserved8, seq, time_boot_ms, utc_us, lat_e7, lon_e7) = fields[:12]
     floats = fields[12:21]
     flags, rx_rate_hz, rx_loss_pct = fields[21:24]
