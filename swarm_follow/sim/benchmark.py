@@ -241,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m swarm_follow.sim.benchmark")
     parser.add_argument("--vehicles", type=int, nargs="+", default=[10, 25, 50, 75])
     parser.add_argument("--seconds", type=float, default=30.0, help="measurement window per run")
+    parser.add_argument(
+        "--warmup", type=float, default=10.0, help="seconds of take-off before each measurement window"
+    )
     parser.add_argument("--cpu-only", action="store_true", help="only the in-process CPU cost per vehicle")
     args = parser.parse_args(argv)
     print(f"{'vehicles':>8}  CPU s per simulated s (in-process, virtual time)")
@@ -255,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{'vehicles':>8} {'RT factor':>9} {'GPI Hz':>7} {'sim CPU%':>8} {'client CPU%':>11} {'sleep p99/max ms':>17}"
     )
     for n in args.vehicles:
-        r = asyncio.run(bench(n, args.seconds))
+        r = asyncio.run(bench(n, args.seconds, args.warmup))
         print(
             f"{n:>8} {r['realtime_factor_min']:>9.3f} {r['gpi_rate_hz_min']:>7.1f} {r['sim_cpu_pct']:>8.1f}"
             f" {r['client_cpu_pct']:>11.1f} {r['sleep_late_p99_ms']:>8.1f}/{r['sleep_late_max_ms']:.1f}",
