@@ -515,8 +515,9 @@ class FollowerNode(NodeRuntime):
         heard = dict(self.peers)
         if self._master_heard is not None and self.master_sysid is not None:
             heard[self.master_sysid] = self._master_heard
+        # from validated packets (packet_ned_m, their velocities), never changed once stored
         return [
-            safety.Peer(sysid=sysid, pos_ned_m=pos, vel_ned_m_s=vel, age_s=max(0.0, now_s - received_s))
+            safety.Peer.of_checked(sysid, pos, vel, max(0.0, now_s - received_s))
             for sysid, (received_s, pos, vel) in heard.items()
         ]
 

@@ -47,7 +47,9 @@ def write_log_row(
     others = [pos for _, pos, _ in node.peers.values()]
     if estimate is not None:
         others.append(estimate.pos_ned_m)
-    nearest_m = min((float(np.linalg.norm(p - fix.pos_ned_m)) for p in others), default=math.nan)
+    nearest_m = (
+        float(np.min(np.linalg.norm(np.array(others) - fix.pos_ned_m, axis=1))) if others else math.nan
+    )  # one array operation however many peers a follower hears
     sink.row(
         t_s=fix.time_s,
         tick_s=tick_s,

@@ -270,6 +270,35 @@ def test_acceleration_cap_holds_when_no_hard_rule_acts(
 # --- separation ---------------------------------------------------------------------------------
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(1, 255),
+    st.lists(st.floats(-1e4, 1e4), min_size=3, max_size=3),
+    st.one_of(st.none(), st.lists(st.floats(-50.0, 50.0), min_size=3, max_size=3)),
+    st.floats(0.0, 30.0),
+)
+def test_a_peer_of_checked_values_is_the_peer_the_constructor_builds(
+    sysid: int, pos: list[float], vel: list[float] | None, age_s: float
+) -> None:
+    """A node builds its peers each tick without the constructor's checks (Peer.of_checked): from the
+    values that pass them, the same peer, equal field by field, and the same separation."""
+    pos_ned_m = np.array(pos)
+    vel_ned_m_s = None if vel is None else np.array(vel)
+    checked = Peer(sysid, pos_ned_m, vel_ned_m_s, age_s)
+    fast = Peer.of_checked(sysid, pos_ned_m, vel_ned_m_s, age_s)
+    assert (fast.sysid, fast.age_s) == (checked.sysid, checked.age_s)
+    np.testing.assert_array_equal(fast.pos_ned_m, checked.pos_ned_m)
+    if vel is None:
+        assert fast.vel_ned_m_s is None and checked.vel_ned_m_s is None
+    else:
+        np.testing.assert_array_equal(fast.vel_ned_m_s, checked.vel_ned_m_s)
+    cmd = np.array([5.0, -3.0, 1.0])
+    v_checked, why_checked = separation_correction(at(0, 0, 20), Z3, cmd, [checked], SafetyConfig())
+    v_fast, why_fast = separation_correction(at(0, 0, 20), Z3, cmd, [fast], SafetyConfig())
+    np.testing.assert_array_equal(v_fast, v_checked)
+    assert why_fast == why_checked
+
+
 def test_far_or_stale_peers_change_nothing() -> None:
     cfg = SafetyConfig()
     cmd = np.array([5.0, 0.0, 0.0])

@@ -209,6 +209,18 @@ class Peer:
             object.__setattr__(self, "vel_ned_m_s", _vec3(self.vel_ned_m_s, f"peer {self.sysid} vel_ned_m_s"))
         object.__setattr__(self, "age_s", _finite(self.age_s, f"peer {self.sysid} age_s"))
 
+    @classmethod
+    def of_checked(
+        cls, sysid: int, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray | None, age_s: float
+    ) -> Peer:
+        """A peer from values its caller has already checked, built without the checks and copies of the
+        constructor: an int ``sysid``, finite float64 3-vectors that nobody changes afterwards (shared, not
+        copied) and a finite float ``age_s``. For a node's peers, from validated state packets, on every
+        control tick."""
+        peer = object.__new__(cls)
+        peer.__dict__.update(sysid=sysid, pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s, age_s=age_s)
+        return peer
+
 
 InterventionKind = Literal[
     "separation",

@@ -75,16 +75,20 @@ def _environment_halfspaces(
     return out
 
 
-def _peer_halfspace(
-    pos: np.ndarray, peer: Peer, config: SafetyConfig, own_sysid: int | None
-) -> _HalfSpace | None:
+_PeerBound = tuple[float, float, float, float, int, float, float]
+"""A peer's constraint ``n·v ≤ bound`` on floats: ``(n_n, n_e, n_d, bound, sysid, distance_m, n·v_j)``."""
+
+
+def _peer_bound(
+    pos: tuple[float, float, float], peer: Peer, config: SafetyConfig, own_sysid: int | None
+) -> _PeerBound | None:
     if peer.age_s > config.peer_timeout_s:
         return None
     age_s = max(peer.age_s, 0.0)
     # In float arithmetic: rel = p_j + v_j·age − p, n = rel/|rel|, n·v_j.
     vj_n, vj_e, vj_d = peer.vel_ned_m_s.tolist() if peer.vel_ned_m_s is not None else (0.0, 0.0, 0.0)
     pj_n, pj_e, pj_d = peer.pos_ned_m.tolist()
-    p_n, p_e, p_d = pos.tolist()
+    p_n, p_e, p_d = pos
     r_n, r_e, r_d = pj_n + vj_n * age_s - p_n, pj_e + vj_e * age_s - p_e, pj_d + vj_d * age_s - p_d
     dist_m = math.sqrt(r_n * r_n + r_e * r_e + r_d * r_d)
     if dist_m > 1e-6:
@@ -99,9 +103,7 @@ def _peer_halfspace(
     else:
         allowed = -min(config.separation_push_gain_1_s * (hold_m - dist_m), config.separation_max_push_m_s)
     along_m_s = n_n * vj_n + n_e * vj_e + n_d * vj_d
-    return _HalfSpace(
-        np.array((n_n, n_e, n_d)), along_m_s + allowed, "separation", peer.sysid, dist_m, True, along_m_s
-    )
+    return n_n, n_e, n_d, along_m_s + allowed, peer.sysid, dist_m, along_m_s
 
 
 def separation_correction(
@@ -126,16 +128,21 @@ def separation_correction(
     _vec3(own_vel, "own_vel")
     cmd = _vec3(cmd_vel, "cmd_vel")
     home = _home(home_ned_m)
-    cons: list[_HalfSpace] = []
+    bounds: list[_PeerBound] = []
+    pos_n, pos_e, pos_d = pos.tolist()
     for peer in sorted(peers, key=lambda p: int(p.sysid)):
         if own_sysid is not None and peer.sysid == own_sysid:
             continue
-        half = _peer_halfspace(pos, peer, config, own_sysid)
-        if half is not None:
-            cons.append(half)
+        bound = _peer_bound((pos_n, pos_e, pos_d), peer, config, own_sysid)
+        if bound is not None:
+            bounds.append(bound)
     c_n, c_e, c_d = cmd.tolist()
-    if not any(h.normal[0] * c_n + h.normal[1] * c_e + h.normal[2] * c_d > h.bound for h in cons):
+    if not any(b[0] * c_n + b[1] * c_e + b[2] * c_d > b[3] for b in bounds):
         return cmd, []  # nothing to correct (the floor/fence rules are limit_command's job then)
+    cons = [
+        _HalfSpace(np.array((n_n, n_e, n_d)), bound, "separation", sysid, dist_m, True, along_m_s)
+        for n_n, n_e, n_d, bound, sysid, dist_m, along_m_s in bounds
+    ]
     cons.extend(_environment_halfspaces(pos, home, config, landing))
     biased = cmd.copy()
     bias: dict[int, np.ndarray] = {}

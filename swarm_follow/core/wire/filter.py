@@ -25,6 +25,9 @@ class Verdict:
         return self.accepted
 
 
+_VERDICTS: dict[tuple[bool, str, bool], Verdict] = {}
+"""Every verdict given so far, given again (a verdict is immutable; a receiver gives a handful, per packet)."""
+
 SenderKey = tuple[int, int]
 """A sender as :class:`PacketFilter` tracks it: ``(sysid, role)``."""
 
@@ -178,7 +181,9 @@ class PacketFilter:
         state.time_boot_ms = packet.time_boot_ms
         state.last_accept_us = now_utc_us
         state.stamp_us = packet.utc_us
-        roles = self._roles.setdefault(packet.sysid, set())
+        roles = self._roles.get(packet.sysid)
+        if roles is None:
+            roles = self._roles[packet.sysid] = set()
         collision = bool(roles) and key[1] not in roles and packet.sysid not in self.collisions
         roles.add(key[1])
         if collision:
@@ -225,7 +230,10 @@ class PacketFilter:
     def _verdict(self, accepted: bool, reason: str, collision: bool = False) -> Verdict:
         self.counters[reason] += 1
         self.last_reason = reason
-        return Verdict(accepted, reason, collision)
+        verdict = _VERDICTS.get((accepted, reason, collision))
+        if verdict is None:
+            verdict = _VERDICTS[accepted, reason, collision] = Verdict(accepted, reason, collision)
+        return verdict
 
     def forget(self, sysid: int, role: Role | None = None) -> None:
         """Drop the history of one sender, or of both roles of ``sysid`` (next packet: ``new_sender``)."""
