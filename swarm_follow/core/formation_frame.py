@@ -340,13 +340,17 @@ class FormationFrame:
         rate = self._state.rate_rad_s
         accel = self._state.accel_rad_s2
         lead, target_lead = self._lead_rad, self._target_lead_rad
+        step_s, smoothing_s = self.step_s, self.smoothing_s
+        # the same at every step of this stretch: the master's speed, and the prefilter's gain for a full step
+        max_rate = limits.max_rate_rad_s(self._master_speed_m_s)
+        full_step_gain = 1.0 - math.exp(-step_s / smoothing_s) if smoothing_s > 0 else 1.0
         while t < until_s - 1e-12:
-            h = min(self.step_s, until_s - t)
-            if self.smoothing_s > 0:
-                lead += (target_lead - lead) * (1.0 - math.exp(-h / self.smoothing_s))
+            h = min(step_s, until_s - t)
+            if smoothing_s > 0:
+                gain = full_step_gain if h == step_s else 1.0 - math.exp(-h / smoothing_s)
+                lead += (target_lead - lead) * gain
             else:
                 lead = target_lead
-            max_rate = limits.max_rate_rad_s(self._master_speed_m_s)
             max_accel = limits.max_accel_rad_s2(rate, self._master_accel_m_s2)
             wanted = sqrt_controller(lead, self.gain_1_s, max_accel, h)
             wanted = min(max(wanted, -max_rate), max_rate)
