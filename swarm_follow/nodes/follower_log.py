@@ -16,6 +16,14 @@ if TYPE_CHECKING:
     from swarm_follow.nodes.follower import FollowerNode
 
 
+def nearest_distance_m(pos_ned_m: np.ndarray, others_ned_m: list[np.ndarray]) -> float:
+    """The distance from ``pos_ned_m`` to the nearest of ``others_ned_m`` (NaN without any): one array
+    operation however many peers a follower hears."""
+    if not others_ned_m:
+        return math.nan
+    return float(np.min(np.linalg.norm(np.array(others_ned_m) - pos_ned_m, axis=1)))
+
+
 def write_log_row(
     node: FollowerNode,
     tick_s: float,
@@ -47,9 +55,7 @@ def write_log_row(
     others = [pos for _, pos, _ in node.peers.values()]
     if estimate is not None:
         others.append(estimate.pos_ned_m)
-    nearest_m = (
-        float(np.min(np.linalg.norm(np.array(others) - fix.pos_ned_m, axis=1))) if others else math.nan
-    )  # one array operation however many peers a follower hears
+    nearest_m = nearest_distance_m(fix.pos_ned_m, others)
     sink.row(
         t_s=fix.time_s,
         tick_s=tick_s,

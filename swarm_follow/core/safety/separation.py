@@ -130,10 +130,11 @@ def separation_correction(
     home = _home(home_ned_m)
     bounds: list[_PeerBound] = []
     pos_n, pos_e, pos_d = pos.tolist()
+    own_ned_m = (pos_n, pos_e, pos_d)
     for peer in sorted(peers, key=lambda p: int(p.sysid)):
         if own_sysid is not None and peer.sysid == own_sysid:
             continue
-        bound = _peer_bound((pos_n, pos_e, pos_d), peer, config, own_sysid)
+        bound = _peer_bound(own_ned_m, peer, config, own_sysid)
         if bound is not None:
             bounds.append(bound)
     c_n, c_e, c_d = cmd.tolist()
