@@ -354,7 +354,11 @@ class FormationFrame:
             max_accel = limits.max_accel_rad_s2(rate, self._master_accel_m_s2)
             wanted = sqrt_controller(lead, self.gain_1_s, max_accel, h)
             wanted = min(max(wanted, -max_rate), max_rate)
-            accel = min(max((wanted - rate) / h, -max_accel), max_accel)
+            # the acceleration that reaches the wanted rate in a full step, for the step or the part of it
+            # left: over a sliver of a step (a tick a hair past a step's end) (wanted - rate) / h would
+            # turn a rounding-sized difference into the full acceleration limit, and that into the slots'
+            # feed-forward
+            accel = min(max((wanted - rate) / step_s, -max_accel), max_accel)
             new_rate = rate + accel * h
             turned = 0.5 * (rate + new_rate) * h
             psi += turned

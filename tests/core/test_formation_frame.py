@@ -215,3 +215,32 @@ def test_extrapolation_holds_beyond_its_horizon_so_a_long_silent_master_costs_no
     )  # a host's monotonic clock taken for master time: 3.35 million steps before
     assert far == horizon
     assert frame.at(0.1 + 0.5 * MAX_EXTRAPOLATION_S) != horizon  # within the horizon nothing changes
+
+
+@pytest.mark.parametrize("sliver_s", [5e-12, 1e-9, 1e-6])
+def test_a_frame_read_a_sliver_past_a_step_reports_the_acceleration_it_turns_with(sliver_s: float) -> None:
+    """A master holding north (its yaw at the wrap, 0 or 2π to rounding) and a control tick a sliver of a
+    step past the frame's last full step: the frame neither turns nor reports a turn. Its acceleration was
+    (wanted − rate) / sliver, clamped: −0.02 rad/s² at 5 ps, 2.5 m/s² of feed-forward at a 50 m slot once
+    it hit the limit (a follower's loop went unstable on it in virtual time)."""
+    frame = FormationFrame("master", LIMITS)
+    for k in range(200):
+        frame.update(10.0 + 0.05 * k, 1e-10 if k % 2 else 2.0 * math.pi - 1e-10, 0.0, 0.0, 5.0)
+    last_s = 10.0 + 0.05 * 199
+    for steps in range(1, 5):
+        state = frame.at(last_s + steps * frame.step_s + sliver_s)
+        assert abs(state.rate_rad_s) < 1e-9 and abs(state.accel_rad_s2) < 1e-9, (steps, state)
+
+
+def test_a_turning_frame_reports_the_same_acceleration_either_side_of_a_step() -> None:
+    frame = FormationFrame("master", LIMITS)
+    for k in range(40):
+        frame.update(0.1 * k, 0.0 if k < 10 else math.pi / 2, 0.0, 0.0, 5.0)
+    last_s = 0.1 * 39
+    for steps in range(1, 4):
+        edge_s = last_s + steps * frame.step_s
+        before, after = frame.at(edge_s - 1e-9), frame.at(edge_s + 1e-9)
+        assert after.rate_rad_s == pytest.approx(before.rate_rad_s, abs=1e-6)
+        assert abs(after.accel_rad_s2 - before.accel_rad_s2) <= 0.05 * LIMITS.max_accel_rad_s2(
+            before.rate_rad_s
+        )
