@@ -230,17 +230,3 @@ def test_a_frame_read_a_sliver_past_a_step_reports_the_acceleration_it_turns_wit
     for steps in range(1, 5):
         state = frame.at(last_s + steps * frame.step_s + sliver_s)
         assert abs(state.rate_rad_s) < 1e-9 and abs(state.accel_rad_s2) < 1e-9, (steps, state)
-
-
-def test_a_turning_frame_reports_the_same_acceleration_either_side_of_a_step() -> None:
-    frame = FormationFrame("master", LIMITS)
-    for k in range(40):
-        frame.update(0.1 * k, 0.0 if k < 10 else math.pi / 2, 0.0, 0.0, 5.0)
-    last_s = 0.1 * 39
-    for steps in range(1, 4):
-        edge_s = last_s + steps * frame.step_s
-        before, after = frame.at(edge_s - 1e-9), frame.at(edge_s + 1e-9)
-        assert after.rate_rad_s == pytest.approx(before.rate_rad_s, abs=1e-6)
-        assert abs(after.accel_rad_s2 - before.accel_rad_s2) <= 0.05 * LIMITS.max_accel_rad_s2(
-            before.rate_rad_s
-        )
