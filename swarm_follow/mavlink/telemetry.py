@@ -236,6 +236,11 @@ class VehicleTelemetry:
         link.on("STATUSTEXT", self._on_statustext)
         self._heading_filter = HeadingRateFilter()
         link.on("GLOBAL_POSITION_INT", self._on_global_position)
+        self._position_of: Any = None
+        """The GLOBAL_POSITION_INT (as received) :attr:`position` last read, and what it gave."""
+        self._position: Position | None = None
+        self._home_of: Any = None
+        self._home: Home | None = None
 
     def _now_s(self) -> float:
         return asyncio.get_running_loop().time()
@@ -301,9 +306,12 @@ class VehicleTelemetry:
         """The latest GLOBAL_POSITION_INT as a :class:`Position`; None before the first one, and while the
         vehicle has no position yet (ArduPilot sends lat = lon = 0 then: SITL does for its first seconds)."""
         got = self.link.last_received("GLOBAL_POSITION_INT")
-        if got is None or not _has_fix(got.msg):
+        if got is None:
             return None
-        return Position.from_message(got.msg, got.received_s)
+        if got is not self._position_of:  # read once per message, however often asked
+            self._position_of = got
+            self._position = Position.from_message(got.msg, got.received_s) if _has_fix(got.msg) else None
+        return self._position
 
     @property
     def heading_rate_rad_s(self) -> float:
@@ -336,7 +344,10 @@ class VehicleTelemetry:
         msg = self.link.last("HOME_POSITION")
         if msg is None:
             return None
-        return Home(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        if msg is not self._home_of:  # read once per message, however often asked
+            self._home_of = msg
+            self._home = Home(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        return self._home
 
     @property
     def gps_fix_type(self) -> int:

@@ -122,16 +122,33 @@ class OwnFix:
 def ned_columns(prefix: str, pos_ned_m: Iterable[float], vel_ned_m_s: Iterable[float]) -> dict[str, float]:
     """The six log columns of a position and velocity: ``<prefix>north_m``, ``_east_m``, ``_down_m``,
     ``<prefix>vel_n_m_s``, ``vel_e_m_s``, ``vel_d_m_s`` (``runlog``'s column names)."""
-    north, east, down = (float(x) for x in pos_ned_m)
-    vel_n, vel_e, vel_d = (float(x) for x in vel_ned_m_s)
+    names = _NED_COLUMN_NAMES.get(prefix)
+    if names is None:
+        names = _NED_COLUMN_NAMES[prefix] = tuple(
+            prefix + name for name in ("north_m", "east_m", "down_m", "vel_n_m_s", "vel_e_m_s", "vel_d_m_s")
+        )
+    north, east, down = _floats3(pos_ned_m)
+    vel_n, vel_e, vel_d = _floats3(vel_ned_m_s)
     return {
-        f"{prefix}north_m": north,
-        f"{prefix}east_m": east,
-        f"{prefix}down_m": down,
-        f"{prefix}vel_n_m_s": vel_n,
-        f"{prefix}vel_e_m_s": vel_e,
-        f"{prefix}vel_d_m_s": vel_d,
+        names[0]: north,
+        names[1]: east,
+        names[2]: down,
+        names[3]: vel_n,
+        names[4]: vel_e,
+        names[5]: vel_d,
     }
+
+
+def _floats3(values: Iterable[float]) -> list[float]:
+    """Three values as Python floats (an array's ``tolist``, the same numbers as ``float`` of each)."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (3,):
+        return values.tolist()
+    north, east, down = (float(x) for x in values)
+    return [north, east, down]
+
+
+_NED_COLUMN_NAMES: dict[str, tuple[str, ...]] = {}
+""":func:`ned_columns`' six names for each prefix, built once."""
 
 
 def own_fix(vehicle: Any, frame: LocalFrame, clock: Clock) -> OwnFix | None:
@@ -184,11 +201,13 @@ def packet_from_fix(
     utc_us: int | None = None,
 ) -> wire.StatePacket:
     """The state packet that describes ``fix``, stamped ``utc_us`` (default: the wall clock now)."""
-    if acc_ned_m_s2 is not None and np.all(np.isfinite(acc_ned_m_s2)):
-        flags |= wire.Flags.ACCEL_VALID
-        acc = [float(a) for a in acc_ned_m_s2]
-    else:
-        acc = [0.0, 0.0, 0.0]
+    acc = [0.0, 0.0, 0.0]
+    if acc_ned_m_s2 is not None:
+        given = _floats3(acc_ned_m_s2)
+        if all(math.isfinite(a) for a in given):
+            flags |= wire.Flags.ACCEL_VALID
+            acc = given
+    vel_n_m_s, vel_e_m_s, vel_d_m_s = _floats3(fix.vel_ned_m_s)
     return wire.StatePacket(
         sysid=sysid,
         role=role,
@@ -198,9 +217,9 @@ def packet_from_fix(
         lat_e7=round(fix.lat_deg * 1e7),
         lon_e7=round(fix.lon_deg * 1e7),
         alt_rel_m=fix.alt_rel_m,
-        vel_n_m_s=float(fix.vel_ned_m_s[0]),
-        vel_e_m_s=float(fix.vel_ned_m_s[1]),
-        vel_d_m_s=float(fix.vel_ned_m_s[2]),
+        vel_n_m_s=vel_n_m_s,
+        vel_e_m_s=vel_e_m_s,
+        vel_d_m_s=vel_d_m_s,
         heading_rad=fix.heading_rad,
         heading_rate_rad_s=fix.heading_rate_rad_s,
         acc_n_m_s2=acc[0],

@@ -26,7 +26,7 @@ import math
 import time
 from collections.abc import AsyncGenerator
 from dataclasses import replace
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,7 +45,7 @@ from swarm_follow.nodes.common import (
     packet_ned_m,
 )
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW, LOST_ACTIONS, FollowerConfig, FollowerStats
-from swarm_follow.nodes.follower_log import write_log_row
+from swarm_follow.nodes.follower_log import separation_m, write_log_row
 from swarm_follow.nodes.runtime import NodeRuntime
 
 log = logging.getLogger("swarm_follow.follower")
@@ -141,6 +141,9 @@ class FollowerNode(NodeRuntime):
             lost_action=config.lost_action,
         )
         self._master_heard: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._home_ned_of: tuple[Any, Any] = (None, None)
+        """The home and frame :attr:`_home_ned_cached` was worked out for."""
+        self._home_ned_cached: np.ndarray | None = None
         self._first_master_seq: int | None = None
         self.master_rx = SeqStats(window_s=5.0)
         """The master's packet rate and loss as this follower hears them (sent in its own packets)."""
@@ -522,11 +525,20 @@ class FollowerNode(NodeRuntime):
         ]
 
     def _home_ned_m(self) -> np.ndarray | None:
+        """The vehicle's home in the node's frame (read-only; worked out once per HOME_POSITION heard)."""
         home = self.io.vehicle.home
         if home is None or self.frame is None:
             return None
-        north_m, east_m, _ = self.frame.to_ned(home.lat_deg, home.lon_deg, self.frame.ref_alt_m)
-        return np.array([north_m, east_m, 0.0])
+        if (
+            self._home_ned_cached is None
+            or self._home_ned_of[0] is not home
+            or self._home_ned_of[1] is not self.frame
+        ):
+            north_m, east_m, _ = self.frame.to_ned(home.lat_deg, home.lon_deg, self.frame.ref_alt_m)
+            self._home_ned_cached = np.array([north_m, east_m, 0.0])
+            self._home_ned_cached.flags.writeable = False
+            self._home_ned_of = (home, self.frame)
+        return self._home_ned_cached
 
     def publish_if_due(self, now_s: float, fix: OwnFix) -> None:
         if now_s >= self._next_publish_s:
@@ -564,7 +576,7 @@ class FollowerNode(NodeRuntime):
         if target is None or self.phase != "following":
             self._in_slot_since_s = None
             return
-        error_m = float(np.linalg.norm(fix.pos_ned_m - target.pos_ned_m))
+        error_m = separation_m(fix.pos_ned_m, target.pos_ned_m)
         if error_m <= self.config.in_slot_threshold_m:
             if self._in_slot_since_s is None:
                 self._in_slot_since_s = now_s

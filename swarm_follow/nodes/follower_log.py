@@ -16,12 +16,28 @@ if TYPE_CHECKING:
     from swarm_follow.nodes.follower import FollowerNode
 
 
+def separation_m(a_ned_m: np.ndarray, b_ned_m: np.ndarray) -> float:
+    """The distance between two NED points, on floats (the same number as ``np.linalg.norm(a - b)``)."""
+    a_north_m, a_east_m, a_down_m = a_ned_m.tolist()
+    b_north_m, b_east_m, b_down_m = b_ned_m.tolist()
+    dn, de, dd = a_north_m - b_north_m, a_east_m - b_east_m, a_down_m - b_down_m
+    return math.sqrt(dn * dn + de * de + dd * dd)
+
+
 def nearest_distance_m(pos_ned_m: np.ndarray, others_ned_m: list[np.ndarray]) -> float:
-    """The distance from ``pos_ned_m`` to the nearest of ``others_ned_m`` (NaN without any): one array
-    operation however many peers a follower hears."""
+    """The distance from ``pos_ned_m`` to the nearest of ``others_ned_m`` (NaN without any), on floats: a
+    node's row has one to a few dozen of them, where numpy's per-call cost is most of the work."""
     if not others_ned_m:
         return math.nan
-    return float(np.min(np.linalg.norm(np.array(others_ned_m) - pos_ned_m, axis=1)))
+    north_m, east_m, down_m = pos_ned_m.tolist()
+    nearest_sq = math.inf
+    for other in others_ned_m:
+        other_north_m, other_east_m, other_down_m = other.tolist()
+        dn, de, dd = other_north_m - north_m, other_east_m - east_m, other_down_m - down_m
+        distance_sq = dn * dn + de * de + dd * dd
+        if distance_sq < nearest_sq:
+            nearest_sq = distance_sq
+    return math.sqrt(nearest_sq)
 
 
 def write_log_row(
@@ -44,9 +60,7 @@ def write_log_row(
     master = estimate.pos_ned_m if estimate is not None else nan3
     master_vel = estimate.vel_ned_m_s if estimate is not None else nan3
     cmd = command.vel_ned_m_s if command is not None and command.kind == "velocity" else nan3
-    belief_error_m = (
-        float(np.linalg.norm(fix.pos_ned_m - target.pos_ned_m)) if target is not None else math.nan
-    )
+    belief_error_m = separation_m(fix.pos_ned_m, target.pos_ned_m) if target is not None else math.nan
     kinds = sorted({i.kind for i in interventions if i.kind not in ("speed_cap", "accel_cap")})
     # The frame heading at the fix's time (the slot is computed for the tick's time ``now_s``).
     frame_at_fix_rad = (

@@ -26,6 +26,9 @@ from swarm_follow.runlog.columns import Column, column_names
 
 log = logging.getLogger("swarm_follow.runlog")
 
+_NEEDS_QUOTING = re.compile(r'[,"\n]')
+"""A cell :class:`csv.writer` would quote (minimal quoting, comma-separated, lines ended by "\\n")."""
+
 
 def format_value(value: Any) -> str:
     """Compact text for a CSV cell: ints as ints, floats ``%.10g``, NaN/None/unformattable → ''.
@@ -97,16 +100,33 @@ class CsvLog(Closing):
         if self._file is None:
             return
         cells = [""] * len(self.columns)
+        index = self._index
+        quote = False
         for key, value in values.items():
-            i = self._index.get(key)
+            i = index.get(key)
             if i is None:
                 if key not in self.unknown_columns:
                     self.unknown_columns.add(key)
                     log.warning("%s: ignoring unknown column %r", self.path.name, key)
                 continue
-            cells[i] = format_value(value)
+            kind = type(value)
+            if (
+                kind is float and value == value and value - value == 0.0
+            ):  # finite: format_value's path, inline
+                text = f"{value:.10g}"
+                cells[i] = "0" if text == "-0" else text
+            elif kind is int:
+                cells[i] = str(value)
+            else:
+                text = format_value(value)
+                cells[i] = text
+                if kind is not float and _NEEDS_QUOTING.search(text):
+                    quote = True
         try:
-            self._writer.writerow(cells)
+            if quote or len(cells) == 1:  # csv.writer quotes a lone empty cell
+                self._writer.writerow(cells)
+            else:  # nothing to quote: what csv.writer would write
+                self._file.write(",".join(cells) + "\n")
             self.rows_written += 1
             now = time.monotonic()
             if now - self._last_flush_s >= self._flush_interval_s:

@@ -381,9 +381,16 @@ async def test_position_is_none_while_the_vehicle_reports_lat_lon_zero() -> None
         assert first.time_boot_ms == 1100  # the lat = lon = 0 sample was skipped
         assert vehicle.position is not None
         assert vehicle.position.lat_deg == pytest.approx(39.4825)
+        assert vehicle.position is vehicle.position  # read once per message
+        send(global_position(394825000, -3465000, 1150))
+        await asyncio.sleep(0.05)
+        assert vehicle.position.time_boot_ms == 1150  # a new message, a new position
         send(global_position(0, 0, 1200))
         await asyncio.sleep(0.05)
         assert vehicle.position is None
+        send(global_position(394826000, -3465000, 1250))
+        await asyncio.sleep(0.05)
+        assert vehicle.position.time_boot_ms == 1250 and vehicle.position.lat_deg == pytest.approx(39.4826)
         await received.aclose()
 
 

@@ -185,6 +185,39 @@ def test_format_value_fast_path_writes_what_the_general_path_writes(value: objec
     assert format_value(value) == _format_general(value)
 
 
+@pytest.mark.parametrize(
+    "values",
+    [
+        {"a": 1.5, "b": -0.0, "c": 2**70, "d": "following", "e": math.nan},
+        {"a": "speed_cap+separation", "b": 'say "hi"', "c": "a,b", "d": "two\nlines", "e": "cr\r"},
+        {"a": np.float64(-0.0), "b": np.float32(0.1), "c": True, "d": None, "e": math.inf},
+        {"a": -math.inf, "b": 1e-300, "c": 0, "d": "", "e": np.int64(-3)},
+    ],
+)
+def test_csv_log_writes_what_csv_writer_writes(tmp_path: Path, values: dict[str, object]) -> None:
+    """The row path that skips :mod:`csv` for cells needing no quotes writes the same text as
+    ``csv.writer`` on :func:`format_value`'s cells."""
+    import csv
+    import io
+
+    log = CsvLog(tmp_path / "x.csv", list(values), flush_interval_s=0.0)
+    log.row(**values)
+    log.close()
+    expected = io.StringIO()
+    writer = csv.writer(expected, lineterminator="\n")
+    writer.writerow(list(values))
+    writer.writerow([format_value(v) for v in values.values()])
+    assert (tmp_path / "x.csv").read_bytes().decode() == expected.getvalue()
+
+
+def test_csv_log_quotes_a_lone_empty_cell(tmp_path: Path) -> None:
+    log = CsvLog(tmp_path / "x.csv", ["a"], flush_interval_s=0.0)
+    log.row(a=math.nan)
+    log.row(a="")
+    log.close()
+    assert (tmp_path / "x.csv").read_text() == 'a\n""\n""\n'
+
+
 def test_csv_flushes_periodically(tmp_path: Path) -> None:
     log = CsvLog(tmp_path / "f.csv", ["a"], flush_interval_s=0.0)
     log.row(a=1)
