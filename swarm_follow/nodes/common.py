@@ -127,8 +127,8 @@ def ned_columns(prefix: str, pos_ned_m: Iterable[float], vel_ned_m_s: Iterable[f
         names = _NED_COLUMN_NAMES[prefix] = tuple(
             prefix + name for name in ("north_m", "east_m", "down_m", "vel_n_m_s", "vel_e_m_s", "vel_d_m_s")
         )
-    north, east, down = _floats3(pos_ned_m)
-    vel_n, vel_e, vel_d = _floats3(vel_ned_m_s)
+    north, east, down = floats3(pos_ned_m)
+    vel_n, vel_e, vel_d = floats3(vel_ned_m_s)
     return {
         names[0]: north,
         names[1]: east,
@@ -139,7 +139,7 @@ def ned_columns(prefix: str, pos_ned_m: Iterable[float], vel_ned_m_s: Iterable[f
     }
 
 
-def _floats3(values: Iterable[float]) -> list[float]:
+def floats3(values: Iterable[float]) -> list[float]:
     """Three values as Python floats (an array's ``tolist``, the same numbers as ``float`` of each)."""
     if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (3,):
         return values.tolist()
@@ -203,11 +203,11 @@ def packet_from_fix(
     """The state packet that describes ``fix``, stamped ``utc_us`` (default: the wall clock now)."""
     acc = [0.0, 0.0, 0.0]
     if acc_ned_m_s2 is not None:
-        given = _floats3(acc_ned_m_s2)
+        given = floats3(acc_ned_m_s2)
         if all(math.isfinite(a) for a in given):
             flags |= wire.Flags.ACCEL_VALID
             acc = given
-    vel_n_m_s, vel_e_m_s, vel_d_m_s = _floats3(fix.vel_ned_m_s)
+    vel_n_m_s, vel_e_m_s, vel_d_m_s = floats3(fix.vel_ned_m_s)
     return wire.StatePacket(
         sysid=sysid,
         role=role,

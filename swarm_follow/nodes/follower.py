@@ -25,7 +25,6 @@ import logging
 import math
 import time
 from collections.abc import AsyncGenerator
-from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -40,6 +39,7 @@ from swarm_follow.nodes.common import (
     NodeIO,
     OwnFix,
     advance_formation_frame,
+    floats3,
     maybe_await,
     packet_from_fix,
     packet_ned_m,
@@ -432,7 +432,10 @@ class FollowerNode(NodeRuntime):
             command = self.controller.update(now_s, own, target)
             if command.kind == "velocity":
                 factor = self.monitor.resume_factor(now_s)
-                command = replace(command, vel_ned_m_s=safety.blend_velocity(factor, command.vel_ned_m_s))
+                blended = safety.blend_velocity(factor, command.vel_ned_m_s)
+                command = controllers.Command(
+                    command.kind, blended, command.pos_ned_m, command.yaw_rad, command.acc_ned_m_s2
+                )
         else:
             self.phase = "holding"
             command = controllers.Command(
@@ -459,7 +462,9 @@ class FollowerNode(NodeRuntime):
             if feed_forward_acc is not None and all(i.kind == "accel_cap" for i in interventions):
                 # The law's acceleration feed-forward survives a rate-limited command, but once separation,
                 # the floor, the fence or a speed cap has changed the velocity it no longer belongs to it.
-                command = replace(command, acc_ned_m_s2=feed_forward_acc)
+                command = controllers.Command(
+                    command.kind, command.vel_ned_m_s, command.pos_ned_m, command.yaw_rad, feed_forward_acc
+                )
         await self._send(command)
         return estimate, target, command, interventions
 
@@ -549,12 +554,12 @@ class FollowerNode(NodeRuntime):
         vehicle = self.io.vehicle
         assert self.frame is not None
         if command.kind == "position" and command.pos_ned_m is not None:
-            north_m, east_m, down_m = (float(v) for v in command.pos_ned_m)
+            north_m, east_m, down_m = floats3(command.pos_ned_m)
             lat_deg, lon_deg, _ = self.frame.to_geodetic(north_m, east_m, 0.0)
             await maybe_await(vehicle.send_position(lat_deg, lon_deg, -down_m, command.yaw_rad))
         elif command.acc_ned_m_s2 is not None:
-            vel_n, vel_e, vel_d = (float(v) for v in command.vel_ned_m_s)
-            acc_n, acc_e, acc_d = (float(a) for a in command.acc_ned_m_s2)
+            vel_n, vel_e, vel_d = floats3(command.vel_ned_m_s)
+            acc_n, acc_e, acc_d = floats3(command.acc_ned_m_s2)
             await maybe_await(
                 vehicle.send_velocity_accel_ned(vel_n, vel_e, vel_d, acc_n, acc_e, acc_d, command.yaw_rad)
             )
