@@ -22,6 +22,7 @@ from swarm_follow import missions, runlog, runner
 from swarm_follow.bench.checks import Check, format_checks, not_evaluated
 from swarm_follow.bench.flight import REALTIME_BASE_PORT, REALTIME_BROADCAST, describe_exception
 from swarm_follow.bench.matrix import DEFAULT_ESTIMATOR, DEFAULT_LAW, FINE_PERIOD_S, REFERENCE_MISSION
+from swarm_follow.bench.reference import REFERENCE_CSV, summarize_reference
 from swarm_follow.bench.results import markdown_table
 
 __all__ = [
@@ -174,7 +175,8 @@ def _p99(values: np.ndarray) -> float:
 def analyse_scale_run(run_dir: Path | str) -> dict[str, Any]:
     """Read a scale run folder: p99/max tick lateness and p99 packet age over every follower (following
     phase for the age; all ticks for the lateness), CPU per process (``cpu.csv``), baseline lateness
-    (``baseline_lateness.csv``). Missing parts give NaN."""
+    (``baseline_lateness.csv``), the machine's reference timings (``reference_work.csv``,
+    :func:`swarm_follow.bench.reference.summarize_reference`). Missing parts give NaN or no key."""
     d = Path(run_dir)
     run = runlog.load_run(d)
     lateness, age = [], []
@@ -216,6 +218,9 @@ def analyse_scale_run(run_dir: Path | str) -> dict[str, Any]:
         out["baseline_over_50ms_per_min"] = (
             float(np.sum(b > 0.05)) / (b.size * BASELINE_PERIOD_S / 60.0) if b.size else math.nan
         )
+    reference_path = d / REFERENCE_CSV
+    if reference_path.is_file():
+        out.update(summarize_reference(reference_path))
     return out
 
 
@@ -271,7 +276,8 @@ def scale_checks(table: pd.DataFrame) -> list[Check]:
     """Issue 17's real-time targets from a ``bench --scale`` table: CPU per follower in flight (the worst
     run's mean over its followers; over its life for a table without in-flight figures), p99 tick lateness
     with 50 followers against the bare loop measured in that run,
-    and the follower's resident memory and start-up time (measured, no target)."""
+    and the follower's resident memory and start-up time and the machine's reference timings (measured, no
+    target)."""
     checks: list[Check] = []
     ok = table[table["status"].astype(str).eq("ok")] if "status" in table else table
     claim = f"a follower node ≤ {100 * FOLLOWER_CPU_TARGET:g} % of a core at 10 Hz control and broadcast"
@@ -327,6 +333,18 @@ def scale_checks(table: pd.DataFrame) -> list[Check]:
             checks.append(Check(name, what, "MEASURED", fmt.format(v), v))
         else:
             checks.append(not_evaluated(name, what, col))
+    what = "the machine during the runs: a fixed piece of work's CPU time, back to back and once every 100 ms"
+    if {"reference_back_to_back_us", "reference_paced_us"} <= set(table.columns):
+        runs = table.dropna(subset=["reference_back_to_back_us", "reference_paced_us"])
+        if len(runs):
+            parts = [
+                f"{int(r.followers)} followers: {r.reference_back_to_back_us:.0f} / {r.reference_paced_us:.0f} µs"
+                for r in runs.itertuples()
+            ]
+            paced = float(runs["reference_paced_us"].max())
+            checks.append(Check("machine_reference", what, "MEASURED", "; ".join(parts), paced))
+    if not any(c.name == "machine_reference" for c in checks):
+        checks.append(not_evaluated("machine_reference", what, "a run with its reference timings"))
     return checks
 
 
@@ -344,6 +362,15 @@ async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
         stdin=asyncio.subprocess.DEVNULL,
     )
     sampler.sample("baseline", baseline.pid)
+    reference = await asyncio.create_subprocess_exec(
+        sys.executable,
+        "-P",
+        "-c",
+        "import sys; from swarm_follow.bench.reference import reference_main; reference_main(sys.argv[1], sys.argv[2])",
+        str(folder / REFERENCE_CSV),
+        str(duration_s),
+        stdin=asyncio.subprocess.DEVNULL,
+    )
 
     async def sample() -> None:
         while True:
@@ -358,9 +385,10 @@ async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
         code = await realtime.run()
     finally:
         sampling.cancel()
-        if baseline.returncode is None:
-            baseline.terminate()
-        await baseline.wait()
+        for child in (baseline, reference):
+            if child.returncode is None:
+                child.terminate()
+            await child.wait()
         sampler.table().to_csv(folder / CPU_CSV, index=False)
     return code
 
@@ -460,6 +488,10 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
         v = row.get(key, math.nan)
         return f"{100 * v:.1f} %" if isinstance(v, float) and math.isfinite(v) else "–"
 
+    def us(key: str) -> str:
+        v = row.get(key, math.nan)
+        return f"{v:.0f} µs" if isinstance(v, float) and math.isfinite(v) else "–"
+
     # on SITL the sampled "simulator" process is the launcher that supervises the arducopter processes
     simulator = "SITL launcher" if row.get("backend") == "ardupilot" else "simulator"
     target = row.get("p99_tick_lateness_s", math.nan)
@@ -469,7 +501,8 @@ def format_scale_row(row: Mapping[str, Any]) -> str:
         f"bare 10 ms loop p99 {ms('baseline_p99_lateness_s')}), p99 packet age {ms('p99_master_age_s')}, "
         f"CPU per follower {pct('cpu_follower_steady_mean')} in flight, {pct('cpu_follower_mean')} over its "
         f"life (max {pct('cpu_follower_max')}), {simulator} "
-        f"{pct('cpu_simulator')}, master {pct('cpu_master')}; {row.get('status')}"
+        f"{pct('cpu_simulator')}, master {pct('cpu_master')}; machine: reference work "
+        f"{us('reference_back_to_back_us')} back to back, {us('reference_paced_us')} at 10 Hz; {row.get('status')}"
     )
 
 
@@ -488,6 +521,8 @@ def scale_markdown(table: pd.DataFrame, checks: Sequence[Check] = ()) -> str:
         ("cpu_simulator", "CPU simulator", ".3f"),
         ("cpu_master", "CPU master", ".3f"),
         ("rss_follower_max_mb", "RSS/follower max MiB", ".0f"),
+        ("reference_back_to_back_us", "reference work µs", ".0f"),
+        ("reference_paced_us", "reference work at 10 Hz µs", ".0f"),
         ("status", "status", "s"),
     )
     text = "# swarm-follow bench --scale (real time)\n\n" + markdown_table(table, cols)

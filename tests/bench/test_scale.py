@@ -13,6 +13,12 @@ import pandas as pd
 import pytest
 
 from swarm_follow import bench, runlog
+from swarm_follow.bench.reference import (
+    BACK_TO_BACK_RUNS,
+    REFERENCE_CSV,
+    machine_reference,
+    summarize_reference,
+)
 from tests.helpers import free_base_port
 
 # ----------------------------------------------------------------------------------------------- scale parsing
@@ -118,6 +124,7 @@ def test_scale_checks_pass_and_fail_with_numbers() -> None:
         "follower_rss": "MEASURED",
         "follower_startup": "MEASURED",
         "follower_startup_cpu": "MEASURED",
+        "machine_reference": "NOT EVALUATED",
     }
     assert checks["follower_cpu"].measured == pytest.approx(0.019)  # the worst run
     assert "over its life" in checks["follower_cpu"].detail  # a table without in-flight figures
@@ -151,6 +158,10 @@ def test_scale_checks_pass_and_fail_with_numbers() -> None:
     assert broken_50["follower_cpu"].measured == pytest.approx(0.015)  # only the ok runs count
     without_50 = {c.name: c for c in bench.scale_checks(_scale_table(followers=20))}
     assert without_50["scale_50_lateness"].status == "NOT EVALUATED"
+    timed = _scale_table().assign(reference_back_to_back_us=[52.0, 61.0], reference_paced_us=[104.0, 130.0])
+    reference = {c.name: c for c in bench.scale_checks(timed)}["machine_reference"]
+    assert reference.status == "MEASURED" and reference.measured == pytest.approx(130.0)
+    assert reference.detail == "1 followers: 52 / 104 µs; 50 followers: 61 / 130 µs"
     text = bench.scale_markdown(_scale_table(), bench.scale_checks(_scale_table()))
     assert "| PASS | follower_cpu |" in text and "| MEASURED | follower_startup |" in text
 
@@ -197,6 +208,12 @@ def _scale_folder(tmp_path: Path) -> Path:
     pd.DataFrame({"lateness_s": np.concatenate([np.zeros(5990), np.full(10, 0.1)])}).to_csv(
         d / bench.BASELINE_CSV, index=False
     )
+    pd.DataFrame(
+        {
+            "kind": ["back_to_back"] * 3 + ["paced"] * 4,
+            "cpu_us": [40.0, 50.0, 45.0, 90.0, 100.0, 110.0, 500.0],
+        }
+    ).to_csv(d / REFERENCE_CSV, index=False)
     return d
 
 
@@ -215,6 +232,27 @@ def test_analyse_scale_run_on_a_synthetic_folder(tmp_path: Path) -> None:
     assert out["cpu_follower_steady_max"] == pytest.approx(0.025)
     assert "p99 tick lateness 30.0 ms (not met" in line
     assert "CPU per follower 1.5 % in flight, 2.0 % over its life" in line
+    assert out["reference_back_to_back_us"] == pytest.approx(45.0)
+    assert out["reference_paced_us"] == pytest.approx(105.0)  # the median: one slow run does not move it
+    assert out["reference_paced_factor"] == pytest.approx(105.0 / 45.0)
+    assert "reference work 45 µs back to back, 105 µs at 10 Hz" in line
+
+
+async def test_the_machine_reference_times_its_work_back_to_back_and_paced(tmp_path: Path) -> None:
+    path = tmp_path / REFERENCE_CSV
+    await machine_reference(0.35, path, period_s=0.05)
+    table = pd.read_csv(path)
+    counts = table["kind"].value_counts()
+    assert counts["back_to_back"] == BACK_TO_BACK_RUNS and 5 <= counts["paced"] <= 8
+    assert (table["cpu_us"] > 0.0).all()
+    summary = summarize_reference(path)
+    assert set(summary) == {"reference_back_to_back_us", "reference_paced_us", "reference_paced_factor"}
+
+
+def test_a_reference_file_without_paced_rows_gives_only_the_back_to_back_figure(tmp_path: Path) -> None:
+    path = tmp_path / REFERENCE_CSV
+    path.write_text("kind,cpu_us\nback_to_back,40\nback_to_back,not a number\nback_to_back,60\n")
+    assert summarize_reference(path) == {"reference_back_to_back_us": 50.0}
 
 
 async def test_bare_sleep_loop_writes_its_lateness(tmp_path: Path) -> None:

@@ -1,0 +1,111 @@
+"""The machine's speed at the hour of a real-time run: a fixed piece of pure-Python work, timed back to back
+and once every control period, in a process of its own beside the swarm (``swarm-follow bench --scale``).
+
+A follower's CPU share depends on the machine as much as on the code: on the 2-core development VM the
+same default flight has taken from 1.6 to 3.9 s of CPU depending on the hour. And work that runs once per
+100 ms costs about twice what the same work costs back to back: between two ticks the process sleeps, and
+it wakes up on cold caches. This module's work never changes with the project's code, so its two timings
+say how fast the machine was during the run it ran beside, and how much the 10 Hz rhythm costs there: a
+follower figure read against them compares across runs and hours.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import statistics
+import time
+from pathlib import Path
+
+__all__ = [
+    "REFERENCE_CSV",
+    "REFERENCE_PERIOD_S",
+    "machine_reference",
+    "reference_work",
+    "summarize_reference",
+]
+
+REFERENCE_CSV = "reference_work.csv"
+REFERENCE_PERIOD_S = 0.1
+"""The period of the paced timings: a follower's control period at 10 Hz."""
+BACK_TO_BACK_RUNS = 200
+"""Runs timed back to back at the start (after as many untimed ones, to warm up)."""
+
+
+def reference_work() -> float:
+    """The fixed work: about 50 µs of dict, list, float and call work on a fast core (never change it: the
+    figures of earlier runs are only comparable while it stays the same)."""
+    total = 0.0
+    cells: dict[int, float] = {}
+    values: list[float] = []
+    for i in range(300):
+        cells[i % 17] = total
+        total += (i * 1.5) ** 0.5
+        if i % 10 == 0:
+            values.append(_scaled(total, i))
+    return total + sum(values) + len(cells)
+
+
+def _scaled(value: float, i: int) -> float:
+    return value / (i + 1.0)
+
+
+def _timed_us() -> float:
+    start_ns = time.thread_time_ns()
+    reference_work()
+    return (time.thread_time_ns() - start_ns) / 1e3
+
+
+async def machine_reference(duration_s: float, path: Path, period_s: float = REFERENCE_PERIOD_S) -> None:
+    """Time :func:`reference_work` (thread CPU time, µs): :data:`BACK_TO_BACK_RUNS` runs back to back, then
+    one run every ``period_s`` for ``duration_s``; each timing is a row of ``path`` (``kind``, ``cpu_us``),
+    written about once a second so that a run stopped early keeps what it measured."""
+    from swarm_follow.clock import Clock, Ticker
+
+    for _ in range(BACK_TO_BACK_RUNS):
+        reference_work()
+    with path.open("w", encoding="utf-8") as f:
+        f.write("kind,cpu_us\n")
+        f.writelines(f"back_to_back,{_timed_us():.3f}\n" for _ in range(BACK_TO_BACK_RUNS))
+        f.flush()
+        ticker = Ticker(Clock(), period_s)
+        loop = asyncio.get_running_loop()
+        end_s = loop.time() + duration_s
+        pending: list[str] = []
+        last_flush_s = loop.time()
+        while loop.time() < end_s:
+            await ticker.wait()
+            pending.append(f"paced,{_timed_us():.3f}\n")
+            if loop.time() - last_flush_s >= 1.0:
+                f.writelines(pending)
+                f.flush()
+                pending.clear()
+                last_flush_s = loop.time()
+        f.writelines(pending)
+
+
+def reference_main(path: str, duration_s: str) -> None:  # pragma: no cover - runs in a child process
+    asyncio.run(machine_reference(float(duration_s), Path(path)))
+
+
+def summarize_reference(path: Path) -> dict[str, float]:
+    """The medians of a :func:`machine_reference` file: ``reference_back_to_back_us``, ``reference_paced_us``
+    and their ratio ``reference_paced_factor`` (the keys missing for a kind with no row)."""
+    back_to_back: list[float] = []
+    paced: list[float] = []
+    with path.open(encoding="utf-8") as f:
+        next(f, None)
+        for line in f:
+            kind, _, value = line.strip().partition(",")
+            try:
+                cpu_us = float(value)
+            except ValueError:
+                continue
+            (back_to_back if kind == "back_to_back" else paced if kind == "paced" else []).append(cpu_us)
+    out: dict[str, float] = {}
+    if back_to_back:
+        out["reference_back_to_back_us"] = statistics.median(back_to_back)
+    if paced:
+        out["reference_paced_us"] = statistics.median(paced)
+    if back_to_back and paced:
+        out["reference_paced_factor"] = out["reference_paced_us"] / out["reference_back_to_back_us"]
+    return out
