@@ -3,8 +3,9 @@ and once every control period, in a process of its own beside the swarm (``swarm
 
 A follower's CPU share depends on the machine as much as on the code: on the 2-core development VM the
 same default flight has taken from 1.6 to 3.9 s of CPU depending on the hour. And work that runs once per
-100 ms costs about twice what the same work costs back to back: between two ticks the process sleeps, and
-it wakes up on cold caches. This module's work never changes with the project's code, so its two timings
+100 ms costs two to three times what the same work costs back to back: between two ticks the process
+sleeps and others run, and it most likely wakes to cold caches (the cause is inferred, not measured). This
+module's work never changes with the project's code, so its two timings
 say how fast the machine was during the run it ran beside, and how much the 10 Hz rhythm costs there: a
 follower figure read against them compares across runs and hours.
 """
@@ -32,8 +33,9 @@ BACK_TO_BACK_RUNS = 200
 
 
 def reference_work() -> float:
-    """The fixed work: about 50 µs of dict, list, float and call work on a fast core (never change it: the
-    figures of earlier runs are only comparable while it stays the same)."""
+    """The fixed work: 300 rounds of dict, float and list work and 30 calls, 28–50 µs back to back on the
+    development VM (never change it: the figures of earlier runs are only comparable while it stays the
+    same)."""
     total = 0.0
     cells: dict[int, float] = {}
     values: list[float] = []
