@@ -15,7 +15,12 @@ from __future__ import annotations
 import asyncio
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from swarm_follow.clock import Ticker
 
 __all__ = [
     "REFERENCE_CSV",
@@ -23,6 +28,7 @@ __all__ = [
     "machine_reference",
     "reference_work",
     "summarize_reference",
+    "write_every_period",
 ]
 
 REFERENCE_CSV = "reference_work.csv"
@@ -57,32 +63,40 @@ def _timed_us() -> float:
     return (time.thread_time_ns() - start_ns) / 1e3
 
 
-async def machine_reference(duration_s: float, path: Path, period_s: float = REFERENCE_PERIOD_S) -> None:
-    """Time :func:`reference_work` (thread CPU time, µs): :data:`BACK_TO_BACK_RUNS` runs back to back, then
-    one run every ``period_s`` for ``duration_s``; each timing is a row of ``path`` (``kind``, ``cpu_us``),
-    written about once a second so that a run stopped early keeps what it measured."""
+async def write_every_period(
+    f: TextIO, period_s: float, duration_s: float, row: Callable[[Ticker], str]
+) -> None:
+    """For ``duration_s``, one ``row(ticker)`` line into ``f`` at every tick of a drift-free ``period_s``
+    :class:`~swarm_follow.clock.Ticker` (the nodes' scheduler), written about once a second so that a run
+    stopped early keeps what it measured."""
     from swarm_follow.clock import Clock, Ticker
 
+    ticker = Ticker(Clock(), period_s)
+    loop = asyncio.get_running_loop()
+    end_s = loop.time() + duration_s
+    pending: list[str] = []
+    last_flush_s = loop.time()
+    while loop.time() < end_s:
+        await ticker.wait()
+        pending.append(row(ticker))
+        if loop.time() - last_flush_s >= 1.0:
+            f.writelines(pending)
+            f.flush()
+            pending.clear()
+            last_flush_s = loop.time()
+    f.writelines(pending)
+
+
+async def machine_reference(duration_s: float, path: Path, period_s: float = REFERENCE_PERIOD_S) -> None:
+    """Time :func:`reference_work` (thread CPU time, µs): :data:`BACK_TO_BACK_RUNS` runs back to back, then
+    one run every ``period_s`` for ``duration_s``; each timing is a row of ``path`` (``kind``, ``cpu_us``)."""
     for _ in range(BACK_TO_BACK_RUNS):
         reference_work()
     with path.open("w", encoding="utf-8") as f:
         f.write("kind,cpu_us\n")
         f.writelines(f"back_to_back,{_timed_us():.3f}\n" for _ in range(BACK_TO_BACK_RUNS))
         f.flush()
-        ticker = Ticker(Clock(), period_s)
-        loop = asyncio.get_running_loop()
-        end_s = loop.time() + duration_s
-        pending: list[str] = []
-        last_flush_s = loop.time()
-        while loop.time() < end_s:
-            await ticker.wait()
-            pending.append(f"paced,{_timed_us():.3f}\n")
-            if loop.time() - last_flush_s >= 1.0:
-                f.writelines(pending)
-                f.flush()
-                pending.clear()
-                last_flush_s = loop.time()
-        f.writelines(pending)
+        await write_every_period(f, period_s, duration_s, lambda _: f"paced,{_timed_us():.3f}\n")
 
 
 def reference_main(path: str, duration_s: str) -> None:  # pragma: no cover - runs in a child process

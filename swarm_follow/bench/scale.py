@@ -22,7 +22,7 @@ from swarm_follow import missions, runlog, runner
 from swarm_follow.bench.checks import Check, format_checks, not_evaluated
 from swarm_follow.bench.flight import REALTIME_BASE_PORT, REALTIME_BROADCAST, describe_exception
 from swarm_follow.bench.matrix import DEFAULT_ESTIMATOR, DEFAULT_LAW, FINE_PERIOD_S, REFERENCE_MISSION
-from swarm_follow.bench.reference import REFERENCE_CSV, summarize_reference
+from swarm_follow.bench.reference import REFERENCE_CSV, summarize_reference, write_every_period
 from swarm_follow.bench.results import markdown_table
 
 __all__ = [
@@ -143,24 +143,9 @@ BASELINE_CSV = "baseline_lateness.csv"
 async def bare_sleep_lateness(duration_s: float, path: Path, period_s: float = BASELINE_PERIOD_S) -> None:
     """The baseline: a bare ``period_s`` asyncio sleep loop on the same drift-free scheduler as the nodes
     (:class:`swarm_follow.clock.Ticker`), lateness of each tick appended to ``path`` about once a second."""
-    from swarm_follow.clock import Clock, Ticker
-
-    ticker = Ticker(Clock(), period_s)
-    loop = asyncio.get_running_loop()
-    end_s = loop.time() + duration_s
-    pending: list[str] = []
-    last_flush_s = loop.time()
     with path.open("w", encoding="utf-8") as f:
         f.write("lateness_s\n")
-        while loop.time() < end_s:
-            await ticker.wait()
-            pending.append(f"{ticker.lateness_s:.6f}\n")
-            if loop.time() - last_flush_s >= 1.0:
-                f.writelines(pending)
-                f.flush()
-                pending.clear()
-                last_flush_s = loop.time()
-        f.writelines(pending)
+        await write_every_period(f, period_s, duration_s, lambda ticker: f"{ticker.lateness_s:.6f}\n")
 
 
 def _baseline_main(path: str, duration_s: float) -> None:  # pragma: no cover - runs in a child process
