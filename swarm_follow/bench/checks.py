@@ -250,6 +250,7 @@ def speed_check(rows: pd.DataFrame, followers: int, target: float, name: str) ->
     factor = sel["speed_factor"].astype(float)
     median = float(factor.median())
     detail = f"median {median:.0f}×, min {float(factor.min()):.0f}× over {len(sel)} flights (target median ≥ {target:.0f}×)"
+    detail += _reference_note(sel)
     return Check(name, claim, "PASS" if median >= target else "FAIL", detail, median, target)
 
 
@@ -305,7 +306,7 @@ def format_checks(checks: Sequence[Check]) -> str:
 
 
 def speed_summary(rows: pd.DataFrame) -> str:
-    """Virtual-time speed factor (sim / wall) by number of followers."""
+    """Virtual-time speed factor (sim / wall) by number of followers, and the machine's reference timing."""
     ok = rows[rows["status"].astype(str).eq("ok")] if "status" in rows else rows
     if ok.empty:
         return "no successful flights"
@@ -316,7 +317,16 @@ def speed_summary(rows: pd.DataFrame) -> str:
             f"{int(n)} follower(s): median {f.median():.0f}×, min {f.min():.0f}× over {len(g)} flights "
             f"(wall {g['wall_time_s'].median():.1f} s per flight)"
         )
-    return "; ".join(parts)
+    return "; ".join(parts) + _reference_note(ok)
+
+
+def _reference_note(rows: pd.DataFrame) -> str:
+    """``, machine: reference work N µs`` (the median over ``rows``' flights of
+    :func:`swarm_follow.bench.reference.reference_back_to_back_us`), or nothing for rows without it."""
+    if "reference_us" not in rows:
+        return ""
+    values = rows["reference_us"].astype(float).dropna()
+    return f", machine: reference work {float(values.median()):.0f} µs" if len(values) else ""
 
 
 def same_value(a: Any, b: Any) -> bool:

@@ -17,6 +17,7 @@ import pandas as pd
 
 from swarm_follow import runlog, runner
 from swarm_follow.bench.matrix import BenchError, FlightSpec
+from swarm_follow.bench.reference import reference_back_to_back_us
 from swarm_follow.core import controllers, metrics
 
 __all__ = [
@@ -249,6 +250,7 @@ def fly_spec(spec: FlightSpec, **overrides: Any) -> FlightOutcome:
     except Exception as exc:  # one broken flight must not stop the benchmark
         return empty_outcome(spec, "failed", describe_exception(exc), time.perf_counter() - started_s)
     outcome = outcome_from_result(spec, result)
+    outcome.row["reference_us"] = reference_back_to_back_us()  # the machine's speed as this flight ended
     stats = result.follower_stats
     for frow in outcome.follower_rows:
         st = stats.get(frow["follower"])

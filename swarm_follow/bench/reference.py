@@ -26,6 +26,7 @@ __all__ = [
     "REFERENCE_CSV",
     "REFERENCE_PERIOD_S",
     "machine_reference",
+    "reference_back_to_back_us",
     "reference_work",
     "summarize_reference",
     "write_every_period",
@@ -55,6 +56,14 @@ def reference_work() -> float:
 
 def _scaled(value: float, i: int) -> float:
     return value / (i + 1.0)
+
+
+def reference_back_to_back_us(runs: int = 50) -> float:
+    """The median CPU time (µs) of ``runs`` back-to-back runs of :func:`reference_work`, after as many
+    untimed ones: how fast this process's core is now (a virtual-time flight runs back to back too)."""
+    for _ in range(runs):
+        reference_work()
+    return statistics.median(_timed_us() for _ in range(runs))
 
 
 def _timed_us() -> float:

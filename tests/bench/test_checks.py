@@ -124,6 +124,14 @@ def test_targets_met_and_not_met() -> None:
     assert failed["loss_30"].status == "FAIL"
     assert failed["virtual_speed"].status == "FAIL"
     assert failed["virtual_speed_1"].status == "FAIL" and "median 150×" in failed["virtual_speed_1"].detail
+    assert "machine" not in failed["virtual_speed_1"].detail  # rows without the machine's timing
+    timed = pd.DataFrame(bad).assign(reference_us=[30.0, 28.0, 35.0, 90.0, 31.0][: len(bad)])
+    speeds = {c.name: c for c in bench.evaluate_targets(timed)}
+    ones = timed[timed["followers"] == 1]["reference_us"].median()
+    assert speeds["virtual_speed_1"].detail.endswith(f", machine: reference work {ones:.0f} µs")
+    assert bench.speed_summary(timed).endswith(
+        f", machine: reference work {timed['reference_us'].median():.0f} µs"
+    )
     assert failed["rms_1.0s"].status == "NOT EVALUATED"
     assert failed["latency_200ms"].status == "NOT EVALUATED"
 

@@ -91,6 +91,7 @@ def test_run_bench_flies_a_tiny_virtual_flight(tmp_path: Path, capsys: pytest.Ca
     assert 0.0 < r["rms_error_m"] <= r["max_error_m"] < 10.0
     assert r["commands_sent"] > 50 and 40.0 < r["min_separation_m"] < 60.0
     assert r["sim_time_s"] > 20.0 and r["speed_factor"] > 1.0
+    assert 0.0 < r["reference_us"] < 10_000.0  # the machine timed as the flight ended
     # the master's 4 m/s, plus ω × r of any heading rate at corners (≤ 0.07 rad/s) at the 50 m lever
     assert 3.7 < r["slot_speed_max_m_s"] < 4.0 + 50.0 * 0.07
     md = (out / bench.REPORT_MD).read_text()

@@ -12,7 +12,7 @@ import pytest
 
 from swarm_follow import bench, executors, tune
 
-WALL_CLOCK = ("wall_time_s", "speed_factor")
+WALL_CLOCK = ("wall_time_s", "speed_factor", "reference_us")
 
 
 def same_row(a: dict[str, Any], b: dict[str, Any]) -> None:
