@@ -1,13 +1,14 @@
-"""The machine's speed at the hour of a real-time run: a fixed piece of pure-Python work, timed back to back
-and once every control period, in a process of its own beside the swarm (``swarm-follow bench --scale``).
+"""The machine's speed at the hour of a benchmark: a fixed piece of pure-Python work, timed back to back
+and once every control period, in a process of its own beside the swarm (``swarm-follow bench --scale``),
+and back to back after each virtual-time flight of ``swarm-follow bench``.
 
 A follower's CPU share depends on the machine as much as on the code: on the 2-core development VM the
 same default flight has taken from 1.6 to 3.9 s of CPU depending on the hour. And work that runs once per
 100 ms costs two to three times what the same work costs back to back: between two ticks the process
-sleeps and others run, and it most likely wakes to cold caches (the cause is inferred, not measured). This
-module's work never changes with the project's code, so its two timings
-say how fast the machine was during the run it ran beside, and how much the 10 Hz rhythm costs there: a
-follower figure read against them compares across runs and hours.
+sleeps and others run, and it most likely wakes to cold caches (the cause is inferred, not measured).
+This module's work never changes with the project's code, so its timings say how fast the machine was
+during the run they were taken in, and what the 10 Hz rhythm costs there: a figure read against them
+compares across runs and hours.
 """
 
 from __future__ import annotations

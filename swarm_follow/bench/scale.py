@@ -334,43 +334,44 @@ def scale_checks(table: pd.DataFrame) -> list[Check]:
 
 
 async def _scale_one(realtime: runner.RealtimeRun, duration_s: float) -> int:
-    """Run one real-time swarm while sampling CPU and running the baseline loop beside it."""
+    """Run one real-time swarm while sampling CPU, with the baseline loop and the machine's reference timing
+    (:mod:`swarm_follow.bench.reference`) in processes of their own beside it."""
     sampler = CpuSampler()
     folder = realtime.folder.directory
-    baseline = await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-P",
-        "-c",
-        "import sys; from swarm_follow.bench.scale import _baseline_main; _baseline_main(sys.argv[1], sys.argv[2])",
-        str(folder / BASELINE_CSV),
-        str(duration_s),
-        stdin=asyncio.subprocess.DEVNULL,
-    )
-    sampler.sample("baseline", baseline.pid)
-    reference = await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-P",
-        "-c",
-        "import sys; from swarm_follow.bench.reference import reference_main; reference_main(sys.argv[1], sys.argv[2])",
-        str(folder / REFERENCE_CSV),
-        str(duration_s),
-        stdin=asyncio.subprocess.DEVNULL,
-    )
+    children: list[asyncio.subprocess.Process] = []
+
+    async def start(code: str, path: Path) -> asyncio.subprocess.Process:
+        child = await asyncio.create_subprocess_exec(
+            sys.executable, "-P", "-c", code, str(path), str(duration_s), stdin=asyncio.subprocess.DEVNULL
+        )
+        children.append(child)
+        return child
 
     async def sample() -> None:
         while True:
-            children = ([realtime.sim] if realtime.sim is not None else []) + list(realtime.nodes)
-            for child in children:
-                sampler.sample(child.name, child.process.pid)
+            nodes = ([realtime.sim] if realtime.sim is not None else []) + list(realtime.nodes)
+            for node in nodes:
+                sampler.sample(node.name, node.process.pid)
             sampler.sample("baseline", baseline.pid)
             await asyncio.sleep(1.0)
 
-    sampling = asyncio.create_task(sample())
     try:
-        code = await realtime.run()
+        baseline = await start(
+            "import sys; from swarm_follow.bench.scale import _baseline_main; _baseline_main(sys.argv[1], sys.argv[2])",
+            folder / BASELINE_CSV,
+        )
+        sampler.sample("baseline", baseline.pid)
+        await start(
+            "import sys; from swarm_follow.bench.reference import reference_main; reference_main(sys.argv[1], sys.argv[2])",
+            folder / REFERENCE_CSV,
+        )
+        sampling = asyncio.create_task(sample())
+        try:
+            code = await realtime.run()
+        finally:
+            sampling.cancel()
     finally:
-        sampling.cancel()
-        for child in (baseline, reference):
+        for child in children:
             if child.returncode is None:
                 child.terminate()
             await child.wait()

@@ -394,6 +394,31 @@ async def test_position_is_none_while_the_vehicle_reports_lat_lon_zero() -> None
         await received.aclose()
 
 
+async def test_home_follows_the_latest_home_position() -> None:
+    """Home is read once per HOME_POSITION, and a new one (a home reset in flight) replaces it."""
+    from swarm_follow.mavlink.connection import memory_pipe
+
+    ours, theirs = memory_pipe()
+    autopilot = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def send(msg: Any) -> None:
+        theirs.write(msg.pack(autopilot))
+
+    def home_position(lat_e7: int) -> Any:
+        return mavlink.MAVLink_home_position_message(lat_e7, -3465000, 10000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+
+    send(mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3))
+    async with Vehicle.connect(ours, stream_rate_hz=None) as vehicle:
+        assert vehicle.home is None
+        send(home_position(394825000))
+        await asyncio.sleep(0.05)
+        first = vehicle.home
+        assert first is not None and first.lat_deg == pytest.approx(39.4825) and vehicle.home is first
+        send(home_position(394835000))
+        await asyncio.sleep(0.05)
+        assert vehicle.home is not None and vehicle.home.lat_deg == pytest.approx(39.4835)
+
+
 def test_heading_rate_is_the_held_headings_not_yawspeed_at_a_tilted_corner() -> None:
     """At a zigzag corner (rolled ~10°, pitch swinging by 30°, constant yaw command) ATTITUDE.yawspeed is
     the body rate r, and the Euler yaw swings by φθ/2; the heading rate the vehicle reports must be the
