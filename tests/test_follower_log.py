@@ -8,7 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_follow.nodes.follower_log import nearest_distance_m, separation_m
+from swarm_follow.nodes.common import separation_m
+from swarm_follow.nodes.follower_log import nearest_distance_m
 
 _vector = st.lists(st.floats(-5_000.0, 5_000.0), min_size=3, max_size=3).map(np.array)
 

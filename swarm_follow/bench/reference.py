@@ -3,12 +3,12 @@ and once every control period, in a process of its own beside the swarm (``swarm
 and back to back after each virtual-time flight of ``swarm-follow bench``.
 
 A follower's CPU share depends on the machine as much as on the code: on the 2-core development VM the
-same default flight has taken from 1.6 to 3.9 s of CPU depending on the hour. And work that runs once per
-100 ms costs two to three times what the same work costs back to back: between two ticks the process
-sleeps and others run, and it most likely wakes to cold caches (the cause is inferred, not measured).
-This module's work never changes with the project's code, so its timings say how fast the machine was
-during the run they were taken in, and what the 10 Hz rhythm costs there: a figure read against them
-compares across runs and hours.
+same default flight has taken from 1.6 to 3.9 s of CPU depending on the hour. And work run once per 100 ms
+cost 1.8–2.6 times what the same work cost back to back in the scale runs of 2026-12-25: between two
+ticks the process sleeps and others run, and it most likely wakes to cold caches (the cause is inferred,
+not measured). This module's work never changes with the project's code, so its timings say how fast the
+machine was during the run they were taken in, and what the 10 Hz rhythm costs there: a figure read
+against them compares across runs and hours.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ BACK_TO_BACK_RUNS = 200
 
 
 def reference_work() -> float:
-    """The fixed work: 300 rounds of dict, float and list work and 30 calls, 28–50 µs back to back on the
+    """The fixed work: 300 rounds of dict, float and list work and 30 calls, 25–29 µs back to back on the
     development VM (never change it: the figures of earlier runs are only comparable while it stays the
     same)."""
     total = 0.0

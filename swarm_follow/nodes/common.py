@@ -143,8 +143,16 @@ def floats3(values: Iterable[float]) -> list[float]:
     """Three values as Python floats (an array's ``tolist``, the same numbers as ``float`` of each)."""
     if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == (3,):
         return values.tolist()
-    north, east, down = (float(x) for x in values)
-    return [north, east, down]
+    first, second, third = (float(x) for x in values)
+    return [first, second, third]
+
+
+def separation_m(a_ned_m: Iterable[float], b_ned_m: Iterable[float]) -> float:
+    """The distance between two NED points, on floats (the same number as ``np.linalg.norm(a - b)``)."""
+    a_north_m, a_east_m, a_down_m = floats3(a_ned_m)
+    b_north_m, b_east_m, b_down_m = floats3(b_ned_m)
+    dn, de, dd = a_north_m - b_north_m, a_east_m - b_east_m, a_down_m - b_down_m
+    return math.sqrt(dn * dn + de * de + dd * dd)
 
 
 _NED_COLUMN_NAMES: dict[str, tuple[str, ...]] = {}

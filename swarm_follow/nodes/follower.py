@@ -43,9 +43,10 @@ from swarm_follow.nodes.common import (
     maybe_await,
     packet_from_fix,
     packet_ned_m,
+    separation_m,
 )
 from swarm_follow.nodes.follower_config import ARDUPILOT_FOLLOW, LOST_ACTIONS, FollowerConfig, FollowerStats
-from swarm_follow.nodes.follower_log import separation_m, write_log_row
+from swarm_follow.nodes.follower_log import write_log_row
 from swarm_follow.nodes.runtime import NodeRuntime
 
 log = logging.getLogger("swarm_follow.follower")
@@ -141,9 +142,8 @@ class FollowerNode(NodeRuntime):
             lost_action=config.lost_action,
         )
         self._master_heard: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._home_ned_of: tuple[Any, Any] = (None, None)
-        """The home and frame :attr:`_home_ned_cached` was worked out for."""
-        self._home_ned_cached: np.ndarray | None = None
+        self._home_ned_cache: tuple[Any, Any, np.ndarray] | None = None
+        """The home and frame :meth:`_home_ned_m` last worked out, and what it gave."""
         self._first_master_seq: int | None = None
         self.master_rx = SeqStats(window_s=5.0)
         """The master's packet rate and loss as this follower hears them (sent in its own packets)."""
@@ -534,16 +534,13 @@ class FollowerNode(NodeRuntime):
         home = self.io.vehicle.home
         if home is None or self.frame is None:
             return None
-        if (
-            self._home_ned_cached is None
-            or self._home_ned_of[0] is not home
-            or self._home_ned_of[1] is not self.frame
-        ):
+        cached = self._home_ned_cache
+        if cached is None or cached[0] is not home or cached[1] is not self.frame:
             north_m, east_m, _ = self.frame.to_ned(home.lat_deg, home.lon_deg, self.frame.ref_alt_m)
-            self._home_ned_cached = np.array([north_m, east_m, 0.0])
-            self._home_ned_cached.flags.writeable = False
-            self._home_ned_of = (home, self.frame)
-        return self._home_ned_cached
+            home_ned_m = np.array([north_m, east_m, 0.0])
+            home_ned_m.flags.writeable = False
+            cached = self._home_ned_cache = (home, self.frame, home_ned_m)
+        return cached[2]
 
     def publish_if_due(self, now_s: float, fix: OwnFix) -> None:
         if now_s >= self._next_publish_s:

@@ -10,18 +10,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from swarm_follow.core import controllers, estimation, safety
-from swarm_follow.nodes.common import OwnFix, ned_columns
+from swarm_follow.nodes.common import OwnFix, ned_columns, separation_m
 
 if TYPE_CHECKING:
     from swarm_follow.nodes.follower import FollowerNode
-
-
-def separation_m(a_ned_m: np.ndarray, b_ned_m: np.ndarray) -> float:
-    """The distance between two NED points, on floats (the same number as ``np.linalg.norm(a - b)``)."""
-    a_north_m, a_east_m, a_down_m = a_ned_m.tolist()
-    b_north_m, b_east_m, b_down_m = b_ned_m.tolist()
-    dn, de, dd = a_north_m - b_north_m, a_east_m - b_east_m, a_down_m - b_down_m
-    return math.sqrt(dn * dn + de * de + dd * dd)
 
 
 def nearest_distance_m(pos_ned_m: np.ndarray, others_ned_m: list[np.ndarray]) -> float:
@@ -29,15 +21,7 @@ def nearest_distance_m(pos_ned_m: np.ndarray, others_ned_m: list[np.ndarray]) ->
     node's row has one to a few dozen of them, where numpy's per-call cost is most of the work."""
     if not others_ned_m:
         return math.nan
-    north_m, east_m, down_m = pos_ned_m.tolist()
-    nearest_sq = math.inf
-    for other in others_ned_m:
-        other_north_m, other_east_m, other_down_m = other.tolist()
-        dn, de, dd = other_north_m - north_m, other_east_m - east_m, other_down_m - down_m
-        distance_sq = dn * dn + de * de + dd * dd
-        if distance_sq < nearest_sq:
-            nearest_sq = distance_sq
-    return math.sqrt(nearest_sq)
+    return min(separation_m(pos_ned_m, other) for other in others_ned_m)
 
 
 def write_log_row(

@@ -110,9 +110,7 @@ class CsvLog(Closing):
                     log.warning("%s: ignoring unknown column %r", self.path.name, key)
                 continue
             kind = type(value)
-            if (
-                kind is float and value == value and value - value == 0.0
-            ):  # finite: format_value's path, inline
+            if kind is float and math.isfinite(value):  # format_value's float path, inline
                 text = f"{value:.10g}"
                 cells[i] = "0" if text == "-0" else text
             elif kind is int:
