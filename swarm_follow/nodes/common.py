@@ -119,6 +119,10 @@ class OwnFix:
         }
 
 
+_NED_COLUMN_NAMES: dict[str, tuple[str, ...]] = {}
+""":func:`ned_columns`' six names for each prefix, built once."""
+
+
 def ned_columns(prefix: str, pos_ned_m: Iterable[float], vel_ned_m_s: Iterable[float]) -> dict[str, float]:
     """The six log columns of a position and velocity: ``<prefix>north_m``, ``_east_m``, ``_down_m``,
     ``<prefix>vel_n_m_s``, ``vel_e_m_s``, ``vel_d_m_s`` (``runlog``'s column names)."""
@@ -153,10 +157,6 @@ def separation_m(a_ned_m: Iterable[float], b_ned_m: Iterable[float]) -> float:
     b_north_m, b_east_m, b_down_m = floats3(b_ned_m)
     dn, de, dd = a_north_m - b_north_m, a_east_m - b_east_m, a_down_m - b_down_m
     return math.sqrt(dn * dn + de * de + dd * dd)
-
-
-_NED_COLUMN_NAMES: dict[str, tuple[str, ...]] = {}
-""":func:`ned_columns`' six names for each prefix, built once."""
 
 
 def own_fix(vehicle: Any, frame: LocalFrame, clock: Clock) -> OwnFix | None:
